@@ -1,0 +1,53 @@
+"""The ``sdn-drake`` command line."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="sdn-drake", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("pendulum", help="record, identify and evaluate the pendulum teacher")
+    p.add_argument("--out", type=Path, required=True, help="output folder (replaced atomically)")
+    p.add_argument("--seeds", type=_positive_int, default=None,
+                   help="number of SDN restarts (default 10; 2 with --quick)")
+    p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
+    p.add_argument("--workers", type=_positive_int, default=None,
+                   help="parallel processes (default: min(2, cores))")
+    p.add_argument("--quick", action="store_true", help="small settings for CI and tests")
+    p.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.command == "pendulum":
+        from sdn_drake.tasks.pendulum import PendulumPipelineConfig, run_pendulum_pipeline
+
+        overrides = {"seed": args.seed}
+        if args.seeds is not None:
+            overrides["num_seeds"] = args.seeds
+        if args.workers is not None:
+            overrides["workers"] = args.workers
+        config = (PendulumPipelineConfig.quick(**overrides) if args.quick
+                  else PendulumPipelineConfig(**overrides))
+        metrics = run_pendulum_pipeline(args.out, config, progress=not args.no_progress)
+        c = metrics["controllers"]
+        print("mean per-step reward: " + ", ".join(f"{k} {v['mean_reward']:.3f}"
+                                                  for k, v in c.items()))
+        print(f"report: {args.out / 'report.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,250 @@
+"""The PID law family: one definition of the control law that every mode of an SDN owns.
+
+A mode's law acts on a joint state ``x = [q, v]`` (``n`` positions, ``n`` velocities; Drake's
+ordering of a plant's state port) and gives an ``n``-dimensional action (fully actuated)::
+
+    e = wrap(q - reference)                 # wrapped to [-pi, pi) when ``wrap_error`` is set
+    I = dt * sum_{l=1..L} (q_{k-l} - reference)   # windowed integral, L = ``integral_window``
+    u = kp * e + kd * v + ki * I            # element-wise gains (diagonal), signed as in the paper
+    u = clip(u, -action_limit, action_limit)
+    observed u ~ N(u, noise^2) before the clip (saturated samples are censored observations)
+
+Gains are *signed* (the paper's ``u = Kp (x - mu)`` convention), so positive velocity feedback (a
+pendulum's pump law) is ``kd > 0``. Units: ``q`` in rad (or m for prismatic joints), ``v`` in rad/s,
+``u`` in N·m (or N), ``kp`` in N·m/rad, ``kd`` in N·m·s/rad, ``ki`` in N·m/(rad·s), noise in N·m.
+
+Which of ``kp, kd, ki, reference, log_noise`` a model learns per mode, and the fixed values of the
+rest, are the family's choice. The learned ones are packed, in :data:`PARAMETER_NAMES` order, into one
+vector of ``num_learned`` numbers per mode: the columns of an SDN's bias-free output layer.
+
+This module holds the numpy evaluation (used by the Drake systems and the analysis) and the torch
+evaluation (used by training); tests keep them equal.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Mapping
+
+import numpy as np
+
+PARAMETER_NAMES = ("kp", "kd", "ki", "reference", "log_noise")
+"""The law's parameters, each a vector of ``num_joints`` numbers, in packing order."""
+
+_SATURATION_TOLERANCE = 1e-6
+
+
+def wrap_angle(angle):
+    """Wraps angles (rad) to [-pi, pi). Works on numpy arrays and torch tensors."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@dataclass(frozen=True)
+class PidLawFamily:
+    """Which PID parameters are learned per mode and the fixed values of the others.
+
+    Attributes:
+        num_joints: n, the number of positions (= velocities = actions).
+        learned: names from :data:`PARAMETER_NAMES` learned per mode.
+        fixed: values (length n) of the parameters that are not learned; missing ones are 0
+            (``log_noise`` missing means log(0.1)).
+        wrap_error: wrap the position error to [-pi, pi) (continuous revolute joints).
+        action_limit: symmetric actuator limit (N·m), or None for no saturation.
+        integral_window: L, the number of past samples in the integral term (0: no integral).
+        dt: sample period of the law (s), used by the integral term.
+    """
+
+    num_joints: int
+    learned: tuple[str, ...]
+    fixed: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
+    wrap_error: bool = False
+    action_limit: float | None = None
+    integral_window: int = 0
+    dt: float = 0.05
+
+    def __post_init__(self):
+        if self.num_joints < 1:
+            raise ValueError(f"PidLawFamily.num_joints must be >= 1, got {self.num_joints}")
+        unknown = set(self.learned) - set(PARAMETER_NAMES)
+        if unknown:
+            raise ValueError(f"PidLawFamily.learned has unknown names {sorted(unknown)}; "
+                             f"expected a subset of {PARAMETER_NAMES}")
+        object.__setattr__(self, "learned",
+                           tuple(n for n in PARAMETER_NAMES if n in self.learned))
+        fixed = {}
+        for name, value in dict(self.fixed).items():
+            if name not in PARAMETER_NAMES:
+                raise ValueError(f"PidLawFamily.fixed has unknown name {name!r}")
+            if name in self.learned:
+                raise ValueError(f"PidLawFamily: {name!r} is both learned and fixed")
+            value = tuple(float(x) for x in np.broadcast_to(value, (self.num_joints,)))
+            fixed[name] = value
+        object.__setattr__(self, "fixed", fixed)
+        if self.action_limit is not None and not self.action_limit > 0:
+            raise ValueError(f"PidLawFamily.action_limit must be > 0, got {self.action_limit}")
+        if self.integral_window < 0:
+            raise ValueError("PidLawFamily.integral_window must be >= 0")
+        if ("ki" in self.learned or "ki" in self.fixed) and self.integral_window == 0:
+            raise ValueError("PidLawFamily: a ki term needs integral_window >= 1")
+        if not self.dt > 0:
+            raise ValueError(f"PidLawFamily.dt must be > 0, got {self.dt}")
+
+    @property
+    def num_learned(self) -> int:
+        """Length of one mode's packed parameter vector."""
+        return self.num_joints * len(self.learned)
+
+    @property
+    def has_integral(self) -> bool:
+        return self.integral_window > 0
+
+    def default(self, name: str) -> np.ndarray:
+        """The value of a parameter that is not learned."""
+        if name in self.fixed:
+            return np.asarray(self.fixed[name], dtype=float)
+        fill = math.log(0.1) if name == "log_noise" else 0.0
+        return np.full(self.num_joints, fill)
+
+    def unpack(self, packed) -> dict[str, np.ndarray]:
+        """Packed parameters (..., num_learned) -> a dict of all five parameters (..., n)."""
+        packed = np.asarray(packed, dtype=float)
+        if packed.shape[-1] != self.num_learned:
+            raise ValueError(f"expected {self.num_learned} packed law parameters, "
+                             f"got shape {packed.shape}")
+        n = self.num_joints
+        out = {}
+        for name in PARAMETER_NAMES:
+            if name in self.learned:
+                i = self.learned.index(name)
+                out[name] = packed[..., i * n:(i + 1) * n]
+            else:
+                out[name] = np.broadcast_to(self.default(name), packed.shape[:-1] + (n,))
+        return out
+
+    def pack(self, params: Mapping[str, np.ndarray]) -> np.ndarray:
+        """Inverse of :meth:`unpack` for the learned names."""
+        return np.concatenate([np.asarray(params[name], dtype=float).reshape(-1)
+                               for name in self.learned]) if self.learned else np.zeros(0)
+
+    def to_json(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["learned"] = list(self.learned)
+        d["fixed"] = {k: list(v) for k, v in self.fixed.items()}
+        return d
+
+    @classmethod
+    def from_json(cls, d: Mapping) -> "PidLawFamily":
+        d = dict(d)
+        d["learned"] = tuple(d["learned"])
+        d["fixed"] = {k: tuple(v) for k, v in d.get("fixed", {}).items()}
+        return cls(**d)
+
+    # ------------------------------------------------------------------ numpy evaluation
+    def action_mean(self, params: Mapping[str, np.ndarray], q, v, history_sum=None,
+                    history_count=None) -> np.ndarray:
+        """Unsaturated law output (N·m) for joint positions ``q`` and velocities ``v``.
+
+        ``history_sum`` is the sum of the last ``history_count`` (<= L) past positions, needed
+        only when the family has an integral term.
+        """
+        e = np.asarray(q) - params["reference"]
+        if self.wrap_error:
+            e = wrap_angle(e)
+        u = params["kp"] * e + params["kd"] * np.asarray(v)
+        if self.has_integral:
+            if history_sum is None or history_count is None:
+                raise ValueError("this law family has an integral term: pass history_sum and "
+                                 "history_count")
+            count = np.asarray(history_count)[..., None] if np.ndim(history_count) else history_count
+            u = u + params["ki"] * self.dt * (np.asarray(history_sum) - count * params["reference"])
+        return u
+
+    def saturate(self, u):
+        """Clips an action to the actuator limit (numpy or torch)."""
+        if self.action_limit is None:
+            return u
+        return u.clip(-self.action_limit, self.action_limit)
+
+    def action(self, params, q, v, history_sum=None, history_count=None) -> np.ndarray:
+        """Saturated law output (N·m)."""
+        return self.saturate(self.action_mean(params, q, v, history_sum, history_count))
+
+    # ------------------------------------------------------------------ torch evaluation
+    def unpack_torch(self, packed):
+        """Torch version of :meth:`unpack` (keeps gradients)."""
+        import torch
+        n = self.num_joints
+        out = {}
+        for name in PARAMETER_NAMES:
+            if name in self.learned:
+                i = self.learned.index(name)
+                out[name] = packed[..., i * n:(i + 1) * n]
+            else:
+                out[name] = torch.as_tensor(self.default(name), dtype=packed.dtype).expand(
+                    packed.shape[:-1] + (n,))
+        return out
+
+    def action_mean_torch(self, params, q, v, history_sum=None, history_count=None):
+        """Torch version of :meth:`action_mean` (same formula, differentiable)."""
+        e = q - params["reference"]
+        if self.wrap_error:
+            e = wrap_angle(e)
+        u = params["kp"] * e + params["kd"] * v
+        if self.has_integral:
+            u = u + params["ki"] * self.dt * (history_sum - history_count[..., None]
+                                              * params["reference"])
+        return u
+
+    def log_likelihood_torch(self, params, q, v, action, history_sum=None, history_count=None):
+        """Log-likelihood (per sample, summed over joints) of demonstrated actions.
+
+        The observation model is ``clip(mean + noise)``: an action strictly inside the limits has
+        a Gaussian density; one at a limit is a censored observation with probability
+        ``P(mean + noise >= limit)`` (or ``<= -limit``). This keeps gradients alive for laws that
+        saturate, where a clipped Gaussian would have none.
+        """
+        mean = self.action_mean_torch(params, q, v, history_sum, history_count)
+        return censored_normal_log_prob(mean, params["log_noise"], action,
+                                        self.action_limit).sum(-1)
+
+
+def censored_normal_log_prob(mean, log_sigma, action, limit: float | None):
+    """Element-wise log-likelihood of ``action = clip(mean + N(0, sigma^2), -limit, limit)``.
+
+    Inside the limits: the Gaussian log-density. At a limit (within 1e-6): the log-probability
+    that the unclipped action lay beyond it, ``log Phi((mean - limit) / sigma)``. Torch tensors.
+    """
+    import torch
+    sigma = log_sigma.exp()
+    z = (action - mean) / sigma
+    ll = -0.5 * z * z - log_sigma - 0.5 * math.log(2.0 * math.pi)
+    if limit is not None:
+        upper = action >= limit - _SATURATION_TOLERANCE
+        lower = action <= -limit + _SATURATION_TOLERANCE
+        ll = torch.where(upper, torch.special.log_ndtr((mean - limit) / sigma), ll)
+        ll = torch.where(lower, torch.special.log_ndtr((-limit - mean) / sigma), ll)
+    return ll
+
+
+def history_sums(q: np.ndarray, episode: np.ndarray, window: int):
+    """Sums of the last ``window`` past positions within each episode, for the integral term.
+
+    Args:
+        q: (N, n) positions in time order.
+        episode: (N,) episode index of every sample (samples of one episode are contiguous).
+        window: L.
+    Returns:
+        (history_sum (N, n), history_count (N,)): sum over q_{k-1..k-L} that lie in the same
+        episode, and how many there were.
+    """
+    q = np.asarray(q, dtype=float)
+    total = np.zeros_like(q)
+    count = np.zeros(len(q))
+    for lag in range(1, window + 1):
+        same = np.zeros(len(q), dtype=bool)
+        same[lag:] = episode[lag:] == episode[:-lag]
+        total[lag:][same[lag:]] += q[:-lag][same[lag:]]
+        count += same
+    return total, count

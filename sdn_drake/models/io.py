@@ -1,0 +1,63 @@
+"""Saving trained torch models as checkpoints, and loading them back into torch."""
+
+from __future__ import annotations
+
+from importlib.metadata import PackageNotFoundError, version
+
+import torch
+
+from sdn_drake.checkpoint import CheckpointError, read_checkpoint, write_checkpoint
+from sdn_drake.laws import PidLawFamily
+from sdn_drake.models.networks import (FullyConnectedPolicy, MixtureDensityNetwork,
+                                       SwitchingDensityNetwork)
+
+
+def package_version() -> str:
+    try:
+        return version("sdn-drake")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def save_model(model, path, family: PidLawFamily, training: dict | None = None):
+    """Writes ``model`` (SDN, FC or MDN) and everything needed to use it to ``path``."""
+    if isinstance(model, SwitchingDensityNetwork):
+        arch = {"kind": "sdn", "num_modes": model.num_modes,
+                "hidden": [m.out_features for m in model.encoder if hasattr(m, "out_features")][:-1]}
+    elif isinstance(model, FullyConnectedPolicy):
+        arch = {"kind": "fc", "hidden": [m.out_features for m in model.net
+                                         if hasattr(m, "out_features")][:-1]}
+    elif isinstance(model, MixtureDensityNetwork):
+        arch = {"kind": "mdn", "num_components": model.num_components,
+                "hidden": [m.out_features for m in model.net if hasattr(m, "out_features")][:-1]}
+    else:
+        raise TypeError(f"cannot save a {type(model).__name__}")
+    config = {**arch, "periodic_features": model.periodic, "family": family.to_json(),
+              "training": training or {}, "package_version": package_version()}
+    arrays = {k: v.detach().cpu().numpy() for k, v in model.state_dict().items()}
+    write_checkpoint(path, config, arrays)
+
+
+def load_model(path):
+    """Rebuilds the torch module of a checkpoint (eval mode). Returns (model, config)."""
+    config, arrays = read_checkpoint(path)
+    family = PidLawFamily.from_json(config["family"])
+    hidden = tuple(config["hidden"])
+    kind = config["kind"]
+    if kind == "sdn":
+        model = SwitchingDensityNetwork(family, config["num_modes"], hidden)
+    elif kind == "fc":
+        model = FullyConnectedPolicy(family.num_joints, config["periodic_features"],
+                                     family.action_limit, hidden)
+    else:
+        model = MixtureDensityNetwork(family.num_joints, config["periodic_features"],
+                                      config["num_components"], hidden)
+    model = model.double()
+    state = {k: torch.as_tensor(v) for k, v in arrays.items()}
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as err:
+        raise CheckpointError(f"{path}: weights do not fit the {kind} architecture in its "
+                              f"config ({err})") from err
+    model.eval()
+    return model, config

@@ -1,0 +1,95 @@
+"""Base class for the sampled hybrid PID controllers (the teacher and the learned SDN)."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from sdn_drake.laws import PidLawFamily
+
+
+class SampledLawController(LeafSystem):
+    """A zero-order-hold controller that picks a mode and applies that mode's PID law.
+
+    Every ``period`` seconds (and at initialisation) it reads the joint state ``[q, v]`` from
+    the ``state`` input port, asks :meth:`select_mode` for a mode, evaluates that mode's law of
+    the :class:`~sdn_drake.laws.PidLawFamily` and holds the result in discrete state until the next
+    sample. Output ports (all held between samples):
+
+    - ``action``: the saturated law output (n), N·m;
+    - ``mode``: the active mode index (1), as a float;
+    - ``parameters``: the active law's packed learned parameters (``family.num_learned``).
+
+    When the family has an integral term the last L positions are kept in discrete state too.
+
+    Subclasses implement :meth:`select_mode`; ``mode_parameters`` is the (K, num_learned) table of
+    the modes' packed parameters.
+    """
+
+    def __init__(self, family: PidLawFamily, mode_parameters, period: float):
+        super().__init__()
+        mode_parameters = np.asarray(mode_parameters, dtype=float)
+        if mode_parameters.ndim != 2 or mode_parameters.shape[1] != family.num_learned:
+            raise ValueError(f"mode_parameters must have shape (K, {family.num_learned}), "
+                             f"got {mode_parameters.shape}")
+        if not period > 0:
+            raise ValueError(f"period must be > 0 s, got {period}")
+        self.family = family
+        self.mode_parameters = mode_parameters
+        self._mode_laws = [family.unpack(p) for p in mode_parameters]
+        self.period = period
+        n = family.num_joints
+        self._n = n
+        self.state_input_port = self.DeclareVectorInputPort("state", 2 * n)
+        self._action = self.DeclareDiscreteState(n)
+        self._mode = self.DeclareDiscreteState(1)
+        self._parameters = self.DeclareDiscreteState(family.num_learned)
+        self._window = family.integral_window
+        if self._window:
+            # Past positions, newest first, then how many of them are valid.
+            self._history = self.DeclareDiscreteState(self._window * n + 1)
+        # The initialisation event makes the outputs valid before the first step; the periodic
+        # event also fires at t = 0, and only it advances the integral history.
+        self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.action_output_port = self.DeclareStateOutputPort("action", self._action)
+        self.mode_output_port = self.DeclareStateOutputPort("mode", self._mode)
+        self.parameters_output_port = self.DeclareStateOutputPort("parameters", self._parameters)
+
+    @property
+    def num_modes(self) -> int:
+        return len(self.mode_parameters)
+
+    def select_mode(self, context, state: np.ndarray) -> int:
+        """The mode to apply at this sample (override)."""
+        raise NotImplementedError
+
+    def perturbation(self, context) -> np.ndarray | float:
+        """Added to the law output before saturation (default none; a noisy demonstrator
+        overrides it)."""
+        return 0.0
+
+    def _initialize(self, context, discrete_state):
+        self._update(context, discrete_state, advance_history=False)
+
+    def _update(self, context, discrete_state, advance_history=True):
+        x = self.state_input_port.Eval(context)
+        n = self._n
+        q, v = x[:n], x[n:]
+        mode = int(self.select_mode(context, x))
+        law = self._mode_laws[mode]
+        if self._window:
+            history = context.get_discrete_state(self._history).get_value()
+            past = history[:-1].reshape(self._window, n)
+            count = history[-1]
+            mean = self.family.action_mean(law, q, v, past.sum(axis=0), count)
+            if advance_history:
+                shifted = np.concatenate([q, past[:-1].reshape(-1),
+                                          [min(count + 1, self._window)]])
+                discrete_state.set_value(self._history, shifted)
+        else:
+            mean = self.family.action_mean(law, q, v)
+        discrete_state.set_value(self._action,
+                                 self.family.saturate(mean + self.perturbation(context)))
+        discrete_state.set_value(self._mode, [mode])
+        discrete_state.set_value(self._parameters, self.mode_parameters[mode])

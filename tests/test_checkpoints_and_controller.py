@@ -1,0 +1,141 @@
+import math
+import zipfile
+
+import numpy as np
+import pytest
+import torch
+
+import sdn_drake
+from sdn_drake.checkpoint import CheckpointError, read_checkpoint, write_checkpoint
+from sdn_drake.diagrams import PendulumClosedLoop
+from sdn_drake.models.io import load_model, save_model
+from sdn_drake.models.training import BaselineConfig, SdnConfig, train_fc, train_mdn, train_sdn
+from sdn_drake.pendulum import GYM_PENDULUM
+from sdn_drake.systems import PolicyController, SdnController
+
+
+@pytest.fixture(scope="module")
+def small_models(tmp_path_factory):
+    rng = np.random.default_rng(0)
+    states = np.stack([rng.uniform(-math.pi, math.pi, 400), rng.uniform(-6, 6, 400)], 1)
+    actions = np.clip(-2.0 * np.sin(states[:, :1]) + 0.3 * states[:, 1:], -2, 2)
+    family = GYM_PENDULUM.law_family()
+    folder = tmp_path_factory.mktemp("ckpt")
+    paths = {}
+    sdn, _ = train_sdn(states, actions, family, SdnConfig(epochs=3), seed=0)
+    fc, _ = train_fc(states, actions, family, BaselineConfig(epochs=3), seed=0)
+    mdn, _ = train_mdn(states, actions, family, BaselineConfig(epochs=3), seed=0)
+    for name, model in (("sdn", sdn), ("fc", fc), ("mdn", mdn)):
+        paths[name] = folder / f"{name}.npz"
+        save_model(model, paths[name], family, {"seed": 0})
+    return states, {"sdn": sdn, "fc": fc, "mdn": mdn}, paths
+
+
+def _torch_action(kind, model, states):
+    family = GYM_PENDULUM.law_family()
+    s = torch.as_tensor(states)
+    with torch.no_grad():
+        if kind == "sdn":
+            _, _, packed = model(s)
+            params = family.unpack_torch(packed)
+            return family.saturate(family.action_mean_torch(params, s[:, :1], s[:, 1:])).numpy()
+        if kind == "fc":
+            return model(s).numpy()
+        logits, means, _ = model(s)
+        best = logits.argmax(-1)
+        return family.saturate(means[torch.arange(len(s)), best]).numpy()
+
+
+@pytest.mark.parametrize("kind", ["sdn", "fc", "mdn"])
+def test_round_trip_gives_identical_actions(small_models, kind):
+    states, models, paths = small_models
+    expected = _torch_action(kind, models[kind], states)
+    np.testing.assert_allclose(sdn_drake.load(paths[kind]).action(states), expected,
+                               rtol=1e-12, atol=1e-12)
+    reloaded, config = load_model(paths[kind])
+    assert config["kind"] == kind
+    np.testing.assert_array_equal(_torch_action(kind, reloaded, states), expected)
+
+
+def test_sdn_controller_in_diagram_matches_plain_python(small_models):
+    _, _, paths = small_models
+    policy = sdn_drake.load(paths["sdn"])
+    loop = PendulumClosedLoop(SdnController(paths["sdn"]))
+    r = loop.rollout([0.4, 1.0], steps=80)
+    for state, action, mode in zip(r.states, r.actions, r.modes):
+        a, m = policy.act(state)
+        assert m == mode
+        assert a[0] == pytest.approx(action, abs=1e-12)
+
+
+def test_sdn_controller_outputs_active_parameters(small_models):
+    _, _, paths = small_models
+    controller = SdnController(paths["sdn"])
+    context = controller.CreateDefaultContext()
+    controller.get_input_port(0).FixValue(context, [math.pi + 0.1, 0.2])
+    state = controller.EvalUniquePeriodicDiscreteUpdate(context)
+    context.SetDiscreteState(state)
+    mode = int(controller.GetOutputPort("mode").Eval(context)[0])
+    np.testing.assert_array_equal(controller.GetOutputPort("parameters").Eval(context),
+                                  controller.mode_parameters[mode])
+
+
+def test_policy_controller_runs_baselines(small_models):
+    _, _, paths = small_models
+    for kind in ("fc", "mdn"):
+        r = PendulumClosedLoop(PolicyController(paths[kind])).rollout([0.1, 0.0], steps=10)
+        np.testing.assert_allclose(r.actions, sdn_drake.load(paths[kind]).action(r.states)[:, 0])
+
+
+def test_wrong_shaped_state_is_rejected(small_models):
+    _, _, paths = small_models
+    policy = sdn_drake.load(paths["sdn"])
+    with pytest.raises(ValueError, match="state must have 2 entries"):
+        policy.act([0.1, 0.2, 0.3])
+    with pytest.raises(ValueError, match="NaN"):
+        policy.act([float("nan"), 0.0])
+
+
+def test_missing_and_corrupt_checkpoints_raise_clear_errors(small_models, tmp_path):
+    _, _, paths = small_models
+    with pytest.raises(CheckpointError, match="no such checkpoint"):
+        sdn_drake.load(tmp_path / "nope.npz")
+    corrupt = tmp_path / "corrupt.npz"
+    corrupt.write_bytes(paths["sdn"].read_bytes()[:200])
+    with pytest.raises(CheckpointError, match="corrupt"):
+        sdn_drake.load(corrupt)
+    not_ours = tmp_path / "other.npz"
+    np.savez(not_ours, x=np.zeros(3))
+    with pytest.raises(CheckpointError, match="not an"):
+        sdn_drake.load(not_ours)
+
+
+def test_mismatched_checkpoint_raises_clear_error(small_models, tmp_path):
+    _, _, paths = small_models
+    config, arrays = read_checkpoint(paths["sdn"])
+    config["num_modes"] = 5
+    bad = tmp_path / "bad.npz"
+    write_checkpoint(bad, config, arrays)
+    with pytest.raises(CheckpointError, match="mode table"):
+        sdn_drake.load(bad)
+    with pytest.raises(CheckpointError, match="do not fit"):
+        load_model(bad)
+    arrays = dict(arrays)
+    arrays["mode_parameters.weight"] = np.full_like(arrays["mode_parameters.weight"], np.nan)
+    config["num_modes"] = 3
+    write_checkpoint(bad, config, arrays)
+    with pytest.raises(CheckpointError, match="NaN"):
+        sdn_drake.load(bad)
+    with pytest.raises(CheckpointError, match="needs an sdn"):
+        SdnController(paths["fc"])
+
+
+def test_checkpoint_loading_never_unpickles(small_models, tmp_path):
+    _, _, paths = small_models
+    with zipfile.ZipFile(paths["sdn"]) as z:
+        assert all(name.endswith(".npy") for name in z.namelist())
+    pickled = tmp_path / "pickled.npz"
+    np.savez(pickled, format=np.array("sdn-drake-checkpoint-v1"),
+             config=np.array([{"kind": "sdn"}], dtype=object))
+    with pytest.raises(CheckpointError):
+        sdn_drake.load(pickled)

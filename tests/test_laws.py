@@ -1,0 +1,81 @@
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from sdn_drake.laws import PidLawFamily, censored_normal_log_prob, history_sums, wrap_angle
+
+
+def _random_family_and_params(rng, integral):
+    n = 3
+    family = PidLawFamily(num_joints=n, learned=("kp", "kd", "reference", "log_noise")
+                          + (("ki",) if integral else ()), wrap_error=True, action_limit=1.5,
+                          integral_window=4 if integral else 0, dt=0.05)
+    packed = rng.normal(size=(7, family.num_learned))
+    return family, packed
+
+
+@pytest.mark.parametrize("integral", [False, True])
+def test_torch_and_numpy_laws_agree(integral):
+    rng = np.random.default_rng(0)
+    family, packed = _random_family_and_params(rng, integral)
+    q, v = rng.normal(size=(7, 3)) * 4, rng.normal(size=(7, 3))
+    hsum, hcount = rng.normal(size=(7, 3)), rng.integers(0, 5, size=7).astype(float)
+    args = (hsum, hcount) if integral else (None, None)
+    expected = family.action_mean(family.unpack(packed), q, v, *args)
+    t = torch.as_tensor
+    got = family.action_mean_torch(family.unpack_torch(t(packed)), t(q), t(v),
+                                   *(t(a) if a is not None else None for a in args))
+    np.testing.assert_allclose(got.numpy(), expected, rtol=1e-12, atol=1e-12)
+
+
+def test_pack_unpack_round_trip_and_fixed_values():
+    family = PidLawFamily(num_joints=2, learned=("reference",), fixed={"kp": (-3.0, -4.0)})
+    packed = np.array([0.1, 0.2])
+    params = family.unpack(packed)
+    np.testing.assert_array_equal(params["kp"], [-3.0, -4.0])
+    np.testing.assert_array_equal(params["kd"], [0.0, 0.0])
+    np.testing.assert_array_equal(family.pack(params), packed)
+    assert PidLawFamily.from_json(family.to_json()) == family
+
+
+def test_law_wraps_and_saturates():
+    family = PidLawFamily(num_joints=1, learned=("kp",), fixed={"reference": (math.pi,)},
+                          wrap_error=True, action_limit=2.0)
+    params = family.unpack(np.array([1.0]))
+    # theta = -pi + 0.1 is 0.1 rad past upright the other way round: error +0.1, not -2pi+0.1.
+    assert family.action(params, np.array([-math.pi + 0.1]), np.array([0.0]))[0] == \
+        pytest.approx(0.1)
+    # error +3 rad gives 3 N·m before the 2 N·m limit
+    assert family.action(params, np.array([math.pi + 3.0]), np.array([0.0]))[0] == 2.0
+    assert wrap_angle(np.array([math.pi + 3.0 - math.pi]))[0] == pytest.approx(3.0)
+
+
+def test_censored_likelihood_keeps_gradient_when_saturated():
+    mean = torch.tensor([1.0, 3.0], dtype=torch.float64, requires_grad=True)
+    log_sigma = torch.zeros(2, dtype=torch.float64)
+    ll = censored_normal_log_prob(mean, log_sigma, torch.tensor([2.0, 2.0], dtype=torch.float64),
+                                  2.0)
+    ll.sum().backward()
+    assert torch.all(mean.grad > 0)          # pushing the mean up raises P(u >= limit)
+    # the censored probability is a probability: log <= 0 and matches the normal tail
+    from scipy.stats import norm
+    np.testing.assert_allclose(ll.detach().numpy(), norm.logcdf([-1.0, 1.0]), rtol=1e-10)
+
+
+def test_history_sums_respect_episodes():
+    q = np.arange(6, dtype=float)[:, None]
+    episode = np.array([0, 0, 0, 1, 1, 1])
+    total, count = history_sums(q, episode, window=2)
+    np.testing.assert_array_equal(total[:, 0], [0, 0, 1, 0, 3, 7])
+    np.testing.assert_array_equal(count, [0, 1, 2, 0, 1, 2])
+
+
+@pytest.mark.parametrize("bad", [dict(learned=("kq",)), dict(action_limit=0.0),
+                                 dict(learned=("ki",)), dict(learned=("kp",), fixed={"kp": 1.0})])
+def test_family_rejects_bad_config(bad):
+    kwargs = dict(num_joints=1, learned=("kp",))
+    kwargs.update(bad)
+    with pytest.raises(ValueError):
+        PidLawFamily(**kwargs)

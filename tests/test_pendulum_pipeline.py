@@ -1,0 +1,73 @@
+import json
+
+import numpy as np
+import pytest
+
+import sdn_drake
+from sdn_drake.tasks.pendulum import PendulumPipelineConfig, run_pendulum_pipeline
+
+
+def test_quick_pipeline_writes_its_report(quick_pendulum_run):
+    out, metrics = quick_pendulum_run
+    for name in ("metrics.json", "report.md", "controller_response.png", "training_curves.png",
+                 "mode_usage.png", "demonstrations.npz"):
+        assert (out / name).is_file(), name
+    on_disk = json.loads((out / "metrics.json").read_text())
+    assert set(on_disk["controllers"]) == {"teacher", "sdn", "fc", "mdn"}
+    for row in on_disk["sdn_seeds"]:
+        assert {"seed", "mean_reward", "mode_agreement", "gain_rel_error"} <= set(row)
+    chosen = min(on_disk["sdn_seeds"], key=lambda r: r["training_nll"])
+    assert chosen["chosen"] and chosen["seed"] == on_disk["chosen_seed"]
+    policy = sdn_drake.load(out / on_disk["checkpoint"])
+    assert policy.kind == "sdn" and policy.num_modes == 3
+    assert "Table 1" in (out / "report.md").read_text()
+
+
+@pytest.mark.slow
+def test_same_seed_gives_identical_metrics(quick_pendulum_run, tmp_path):
+    _, first = quick_pendulum_run
+    second = run_pendulum_pipeline(tmp_path / "again", PendulumPipelineConfig.quick(workers=2),
+                                   progress=False)
+    # Equal to 1e-12 relative: numpy's SIMD reductions may differ in the last bit between
+    # processes (memory alignment), which no reported digit shows.
+    for key in ("controllers", "learned_modes", "demonstrations", "sdn_seeds", "chosen_seed"):
+        _assert_same(first[key], second[key], key)
+
+
+def _assert_same(a, b, where):
+    if isinstance(a, dict):
+        assert a.keys() == b.keys(), where
+        for k in a:
+            if k != "training_seconds":
+                _assert_same(a[k], b[k], f"{where}.{k}")
+    elif isinstance(a, list):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b)):
+            _assert_same(x, y, f"{where}[{i}]")
+    elif isinstance(a, float):
+        assert a == pytest.approx(b, rel=1e-12, abs=1e-15), where
+    else:
+        assert a == b, where
+
+
+def test_failed_run_leaves_previous_output_untouched(quick_pendulum_run, tmp_path, monkeypatch):
+    out, _ = quick_pendulum_run
+    before = (out / "metrics.json").read_text()
+    import sdn_drake.tasks.pendulum as task
+
+    def explode(*args, **kwargs):
+        raise RuntimeError("simulated failure")
+
+    monkeypatch.setattr(task, "_figures", explode)
+    with pytest.raises(RuntimeError, match="simulated"):
+        run_pendulum_pipeline(out, PendulumPipelineConfig.quick(workers=1, num_seeds=1),
+                              progress=False)
+    assert (out / "metrics.json").read_text() == before
+    assert not [p for p in out.parent.iterdir() if ".partial-" in p.name]
+
+
+@pytest.mark.parametrize("bad", [dict(num_seeds=0), dict(eval_episodes=0),
+                                 dict(action_noise=-1.0)])
+def test_config_out_of_range_is_rejected(bad):
+    with pytest.raises(ValueError):
+        PendulumPipelineConfig(**bad)
