@@ -26,6 +26,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="parallel processes (default: min(2, cores))")
     p.add_argument("--quick", action="store_true", help="small settings for CI and tests")
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    a = sub.add_parser("analyse", help="per-mode stability analysis of a pendulum SDN checkpoint")
+    a.add_argument("checkpoint", type=Path)
+    a.add_argument("--out", type=Path, required=True, help="output folder (replaced atomically)")
+    a.add_argument("--swing-up-episodes", type=_positive_int, default=100)
+    a.add_argument("--seed", type=int, default=0)
     return parser
 
 
@@ -46,6 +51,17 @@ def main(argv=None) -> int:
         print("mean per-step reward: " + ", ".join(f"{k} {v['mean_reward']:.3f}"
                                                   for k, v in c.items()))
         print(f"report: {args.out / 'report.md'}")
+    elif args.command == "analyse":
+        from sdn_drake.analysis.report import analyse_to_folder
+        from sdn_drake.checkpoint import CheckpointError
+
+        try:
+            analyse_to_folder(args.checkpoint, args.out,
+                              swing_up_episodes=args.swing_up_episodes, seed=args.seed)
+        except CheckpointError as err:
+            print(f"sdn-drake analyse: {err}", file=sys.stderr)
+            return 2
+        print(f"report: {args.out / 'stability.md'}")
     return 0
 
 

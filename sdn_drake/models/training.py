@@ -28,10 +28,11 @@ class SdnConfig:
     ``regulariser_weight`` weighs the batch cross-entropy between the mean switch and
     ``mode_prior`` (uniform when None); 0 disables it. ``init_gain_std`` (N·m per unit error) and
     ``init_noise`` (N·m) initialise the bias-free layer; learned references start at states drawn
-    from the data. With ``init="local_fit"`` the gains of mode k instead start at a least-squares
-    fit of the law to the ``init_neighbours`` demonstrations nearest an anchor state, the K
-    anchors spread over the data by k-means++ sampling (no labels: a law that is right somewhere
-    is a better start than a random one). ``learning_rate_decay`` applies a cosine decay to 0.
+    from the data. With ``init="local_fit"`` the gains instead start at K of
+    ``init_candidates`` least-squares fits of the law to the ``init_neighbours`` demonstrations
+    nearest random anchor states, chosen to explain the most data between them (no labels: a law
+    that is right somewhere
+    is a better start than a random one; see ``_local_law_initialisation``). ``learning_rate_decay`` applies a cosine decay to 0.
 
     ``relaxation`` says where the relaxed (soft) switch y acts during training:
 
@@ -59,6 +60,7 @@ class SdnConfig:
     init_noise: float = 0.5
     init: str = "local_fit"
     init_neighbours: int = 200
+    init_candidates: int = 24
     learning_rate_decay: bool = True
 
     def __post_init__(self):
@@ -75,6 +77,8 @@ class SdnConfig:
                 raise ValueError(f"SdnConfig.{name} must be > 0, got {getattr(self, name)}")
         if self.init not in ("local_fit", "random"):
             raise ValueError(f"SdnConfig.init must be 'local_fit' or 'random', got {self.init!r}")
+        if self.init_candidates < self.num_modes:
+            raise ValueError("SdnConfig.init_candidates must be >= num_modes")
         if self.init_neighbours < 2:
             raise ValueError("SdnConfig.init_neighbours must be >= 2")
         if self.relaxation not in ("likelihood", "parameters"):
@@ -130,24 +134,18 @@ def _check_arrays(states, actions, num_joints: int):
 
 
 def _batches(num: int, batch_size: int, generator: torch.Generator):
+    """Shuffled index batches; an incomplete last batch is dropped (``drop_last``), since the
+    batch cross-entropy regulariser assumes a batch large enough to show every mode."""
     order = torch.randperm(num, generator=generator)
-    for i in range(0, num, batch_size):
+    stop = max(num - num % batch_size, min(num, batch_size))
+    for i in range(0, stop, batch_size):
         yield order[i:i + batch_size]
 
 
-def _spread_anchors(features: torch.Tensor, k: int, generator: torch.Generator) -> list[int]:
-    """k-means++ seeding: each next anchor drawn with probability ~ squared distance."""
-    anchors = [int(torch.randint(len(features), (1,), generator=generator))]
-    d2 = ((features - features[anchors[0]]) ** 2).sum(-1)
-    for _ in range(1, k):
-        anchors.append(int(torch.multinomial(d2 / d2.sum(), 1, generator=generator)))
-        d2 = torch.minimum(d2, ((features - features[anchors[-1]]) ** 2).sum(-1))
-    return anchors
-
-
 def _local_gain_fit(model, states, actions, neighbours: torch.Tensor):
-    """Least-squares gains (kp, kd, ki per joint) of the law on unsaturated neighbours, with
-    the family's fixed reference; None when too few samples are unsaturated."""
+    """Least-squares gains (kp, kd per joint) of the law on unsaturated neighbours, with the
+    family's fixed reference, and the residual spread (N·m); None when too few samples are
+    unsaturated."""
     family = model.family
     n = family.num_joints
     limit = family.action_limit
@@ -157,7 +155,7 @@ def _local_gain_fit(model, states, actions, neighbours: torch.Tensor):
     if family.wrap_error:
         from sdn_drake.laws import wrap_angle
         e = wrap_angle(e)
-    gains = {}
+    gains, residuals = {}, []
     for j in range(n):
         keep = torch.ones(len(u), dtype=torch.bool) if limit is None else (
             u[:, j].abs() < limit - 1e-6)
@@ -169,9 +167,68 @@ def _local_gain_fit(model, states, actions, neighbours: torch.Tensor):
         target = u[keep, j] - sum(fixed[name][0, j] * columns[name]
                                   for name in ("kp", "kd") if name not in names)
         solution = torch.linalg.lstsq(design, target[:, None]).solution[:, 0]
+        residuals.append(target - design @ solution)
         for name, value in zip(names, solution):
-            gains.setdefault(name, torch.zeros(n, dtype=states.dtype))[j] = value
-    return gains
+            gains.setdefault(name, fixed[name][0].clone())[j] = value
+    spread = float(torch.cat(residuals).abs().median()) * 1.4826 + 1e-9   # robust std
+    return gains, spread
+
+
+def _explained(model, states, actions, gains, tolerance):
+    """Which samples a candidate law explains: within ``tolerance`` of an unsaturated action,
+    or beyond the limit on the side of a saturated one."""
+    family = model.family
+    n = family.num_joints
+    params = family.unpack_torch(torch.zeros(1, family.num_learned, dtype=states.dtype))
+    params = {k: v[0] for k, v in params.items()}
+    params.update(gains)
+    mean = family.action_mean_torch(params, states[:, :n], states[:, n:])
+    ok = (mean - actions).abs() <= tolerance
+    if family.action_limit is not None:
+        limit = family.action_limit
+        upper = actions >= limit - 1e-6
+        lower = actions <= -limit + 1e-6
+        ok = torch.where(upper, mean >= limit - tolerance, ok)
+        ok = torch.where(lower, mean <= -limit + tolerance, ok)
+    return ok.all(-1)
+
+
+def _local_law_initialisation(model, states, actions, config: SdnConfig,
+                              generator: torch.Generator):
+    """K laws, each right somewhere: a label-free start for the bias-free layer.
+
+    Fits the law by least squares around ``config.init_candidates`` random anchor states
+    (``init_neighbours`` nearest demonstrations each), then picks K candidates greedily: each
+    next one explains the most demonstrations not explained by those already picked. Returns a
+    list of K gain dicts (or None where too few candidates could be fitted).
+    """
+    with torch.no_grad():
+        features = model.features(states)
+    anchors = torch.randint(len(states), (config.init_candidates,), generator=generator)
+    candidates, spreads = [], []
+    for anchor in anchors:
+        d2 = ((features - features[anchor]) ** 2).sum(-1)
+        neighbours = torch.topk(-d2, min(config.init_neighbours, len(states))).indices
+        fit = _local_gain_fit(model, states, actions, neighbours)
+        if fit is not None:
+            gains, spread = fit
+            candidates.append(gains)
+            spreads.append(spread)
+    if len(candidates) < model.num_modes:
+        return None
+    tolerance = 3.0 * float(torch.tensor(spreads).median())
+    explained = torch.stack([_explained(model, states, actions, g, tolerance)
+                             for g in candidates])                      # (C, N)
+    covered = torch.zeros(len(states), dtype=torch.bool)
+    chosen = []
+    for _ in range(model.num_modes):
+        gain = (explained & ~covered).sum(-1)
+        if chosen:
+            gain[chosen] = -1
+        best = int(gain.argmax())
+        chosen.append(best)
+        covered |= explained[best]
+    return [candidates[c] for c in chosen]
 
 
 def _init_mode_parameters(model: SwitchingDensityNetwork, states: torch.Tensor,
@@ -180,13 +237,7 @@ def _init_mode_parameters(model: SwitchingDensityNetwork, states: torch.Tensor,
     family, k, n = model.family, model.num_modes, model.family.num_joints
     local = None
     if config.init == "local_fit" and "reference" not in family.learned:
-        with torch.no_grad():
-            features = model.features(states)
-        local = []
-        for anchor in _spread_anchors(features, k, generator):
-            d2 = ((features - features[anchor]) ** 2).sum(-1)
-            neighbours = torch.topk(-d2, min(config.init_neighbours, len(states))).indices
-            local.append(_local_gain_fit(model, states, actions, neighbours))
+        local = _local_law_initialisation(model, states, actions, config, generator)
     columns = []
     for name in family.learned:
         if name == "reference":
@@ -198,7 +249,7 @@ def _init_mode_parameters(model: SwitchingDensityNetwork, states: torch.Tensor,
             column = config.init_gain_std * torch.randn(k, n, generator=generator,
                                                         dtype=states.dtype)
             for mode in range(k):
-                if local is not None and local[mode] is not None and name in local[mode]:
+                if local is not None and name in local[mode]:
                     column[mode] = local[mode][name]
             columns.append(column)
     with torch.no_grad():

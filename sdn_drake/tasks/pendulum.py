@@ -42,6 +42,7 @@ class PendulumPipelineConfig:
     demo_start_speed: float = 6.0       # rad/s
     action_noise: float = 0.05          # N·m, the demonstrator's
     eval_episodes: int = 1000
+    stability_episodes: int = 100       # SDN swing-ups checked for sequential composition
     teacher: EnergyTeacherGains = field(default_factory=EnergyTeacherGains)
     sdn: SdnConfig = field(default_factory=SdnConfig)
     baseline: BaselineConfig = field(default_factory=BaselineConfig)
@@ -49,7 +50,7 @@ class PendulumPipelineConfig:
 
     def __post_init__(self):
         for name in ("num_seeds", "num_samples", "demo_episode_steps", "eval_episodes",
-                     "workers"):
+                     "stability_episodes", "workers"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.action_noise < 0 or self.demo_start_speed < 0:
@@ -58,7 +59,7 @@ class PendulumPipelineConfig:
     @classmethod
     def quick(cls, **overrides) -> "PendulumPipelineConfig":
         """Small settings for CI and tests (a minute or two on 2 cores)."""
-        settings = dict(num_seeds=2, num_samples=2000, eval_episodes=20,
+        settings = dict(num_seeds=2, num_samples=2000, eval_episodes=20, stability_episodes=5,
                         sdn=SdnConfig(epochs=40), baseline=BaselineConfig(epochs=40))
         settings.update(overrides)
         return cls(**settings)
@@ -223,12 +224,41 @@ def run_pendulum_pipeline(out, config: PendulumPipelineConfig = PendulumPipeline
             "machine": {"python": platform.python_version(), "processor": platform.machine()},
         }
 
-        # 6. Figures and the report.
+        # 6. Per-mode stability of the chosen SDN with Drake's tools (sdn-drake analyse).
+        t0 = time.perf_counter()
+        from sdn_drake.analysis.pendulum import analyse_pendulum_checkpoint
+        from sdn_drake.analysis.report import write_stability_report
+
+        stability_dir = work / "stability"
+        stability_dir.mkdir()
+        stability = analyse_pendulum_checkpoint(
+            chosen_policy, teacher_gains=(config.teacher.balance_kp, config.teacher.balance_kd),
+            swing_up_episodes=config.stability_episodes, seed=config.seed, spec=spec)
+        stability["checkpoint"] = "sdn.npz"
+        write_stability_report(stability, chosen_policy, stability_dir)
+        metrics["stability"] = _stability_summary(stability)
+        timings["stability_s"] = time.perf_counter() - t0
+
+        # 7. Figures and the report.
         _figures(work, chosen_policy, chosen_row, histories, chosen_seed, config)
         metrics["timings"]["total_s"] = time.perf_counter() - started
         write_json(work / "metrics.json", metrics)
         (work / "report.md").write_text(_report(metrics, config))
     return metrics
+
+
+def _stability_summary(stability: dict) -> dict:
+    """The per-mode verdicts and composition numbers that the report quotes."""
+    modes = []
+    for m in stability["modes"]:
+        modes.append({"mode": m["mode"], "energy": m["energy"]["effect"],
+                      "equilibria": {e["name"]: e["verdict"] for e in m["equilibria"]},
+                      "certified": None if m["certificate"] is None else {
+                          "equilibrium": m["certificate"]["equilibrium"],
+                          "area": m["certificate"]["area"],
+                          "boundary_converged": m["certificate"]["check"]}})
+    return {"modes": modes, "sequential_composition": stability["sequential_composition"],
+            "file": "stability/stability.json"}
 
 
 def _mode_rows(policy: Policy, matching: dict, teacher_table, family) -> list[dict]:
@@ -267,7 +297,8 @@ def _figures(work: Path, policy: Policy, chosen_row: dict, histories, chosen_see
     figs.training_curves_figure(work / "training_curves.png", histories, chosen_seed)
     labels = [f"mode {k} ({chosen_row['matching'].get(str(k), '?')})"
               for k in range(policy.num_modes)]
-    figs.mode_usage_figure(work / "mode_usage.png", histories[chosen_seed]["mode_usage"], labels)
+    figs.mode_usage_figure(work / "mode_usage.png", histories[chosen_seed]["mode_usage"], labels,
+                           [mapping.get(k, k) for k in range(policy.num_modes)])
     agreement_grid = float(np.mean(s_modes_as_teacher == t_modes))
     (work / "figures.json").write_text(json.dumps({"grid_mode_agreement": agreement_grid}) + "\n")
 
@@ -346,11 +377,43 @@ def _report(m: dict, config: PendulumPipelineConfig) -> str:
               "not their parameters), batch cross-entropy regulariser weight "
               f"{config.sdn.regulariser_weight}.",
               "- **Restart choice.** The restart with the lowest training NLL (hard switch).", "",
+              "## Stability of every learned mode (Drake)", "",
+              "From `stability/stability.md` (also `sdn-drake analyse sdn.npz --out DIR`): each "
+              "mode's law held fixed in closed loop, equilibria by Drake's MathematicalProgram, "
+              "`Linearize`, and `RegionOfAttraction` certificates.", "",
+              "| mode | matched teacher mode | energy | equilibria | certificate (area rad²/s, "
+              "boundary states converging: continuous / 20 Hz) |", "|---|---|---|---|---|"]
+    for s_mode, row in zip(m["stability"]["modes"], m["learned_modes"]):
+        eq = ", ".join(f"{k}: {v}" for k, v in s_mode["equilibria"].items()) or "none"
+        c = s_mode["certified"]
+        cert = "–" if c is None else (
+            f"{c['equilibrium']}, {c['area']:.2f}, "
+            f"{c['boundary_converged']['converged_continuous']:.0%} / "
+            f"{c['boundary_converged']['converged_sampled_20hz']:.0%}")
+        lines.append(f"| {s_mode['mode']} | {row['teacher_mode']} | {s_mode['energy']} | {eq} | "
+                     f"{cert} |")
+    sc = m["stability"]["sequential_composition"]
+    if sc is None:
+        lines += ["", "No mode has a certified upright equilibrium: no balance funnel."]
+    else:
+        def pct(x):
+            return "–" if x is None else f"{x:.0%}"
+        lines += ["", f"Sequential composition: {pct(sc['balance_inside_certificate_fraction'])} "
+                  "of the grid states where the SDN picks balance lie inside the balance "
+                  f"certificate; over {sc['swing_up_episodes']} SDN swing-ups, "
+                  f"{pct(sc['entries_inside_certificate_fraction'])} of the "
+                  f"{sc['entries_into_balance']} switches into balance land inside it, "
+                  f"{pct(sc['entries_reaching_certificate_before_leaving_balance_fraction'])} "
+                  "reach it before leaving balance, and "
+                  f"{pct(sc['episodes_ending_balanced_fraction'])} of episodes end balanced."]
+    lines += ["",
               "## Figures", "",
               "- `controller_response.png`: (a) teacher torque over (θ, θ̇), (b) teacher and SDN "
               "mode regions, (c) SDN torque (the paper's Figure 1).",
               "- `training_curves.png`: NLL, regulariser and temperature per epoch.",
-              "- `mode_usage.png`: share of demonstration states per learned mode per epoch.", "",
+              "- `mode_usage.png`: share of demonstration states per learned mode per epoch.",
+              "- `stability/certified_regions.png`, `stability/eigenvalues.png`: certificates "
+              "over the SDN's mode map; eigenvalues per mode.", "",
               "## Time", "",
               ", ".join(f"{k.replace('_s', '')} {v:.0f} s" for k, v in m["timings"].items()), ""]
     return "\n".join(lines)

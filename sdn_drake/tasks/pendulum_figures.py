@@ -67,7 +67,6 @@ def training_curves_figure(path, histories: dict[int, dict], chosen_seed: int):
         axes[1].plot(h["regulariser"], **style)
     axes[2].plot(histories[chosen_seed]["temperature"], color="k")
     axes[0].set_title("training NLL per sample (nats)")
-    axes[0].set_yscale("symlog")
     axes[1].set_title("batch cross-entropy regulariser (nats)")
     axes[2].set_title("Gumbel-softmax temperature")
     axes[0].legend(fontsize=8)
@@ -77,12 +76,13 @@ def training_curves_figure(path, histories: dict[int, dict], chosen_seed: int):
     plt.close(fig)
 
 
-def mode_usage_figure(path, mode_usage, mode_labels):
-    """Fraction of demonstration states assigned (argmax) to each learned mode, per epoch."""
+def mode_usage_figure(path, mode_usage, mode_labels, colour_index):
+    """Fraction of demonstration states assigned (argmax) to each learned mode, per epoch;
+    ``colour_index[k]`` is the teacher mode matched to learned mode k (colours as Figure 1)."""
     usage = np.asarray(mode_usage)
     fig, ax = plt.subplots(figsize=(6, 3.6), constrained_layout=True)
     ax.stackplot(np.arange(len(usage)), usage.T, labels=mode_labels,
-                 colors=[MODE_COLOURS(i % 3) for i in range(usage.shape[1])], alpha=0.85)
+                 colors=[MODE_COLOURS(c % 3) for c in colour_index], alpha=0.85)
     ax.set_xlabel("epoch")
     ax.set_ylabel("fraction of demonstration states")
     ax.set_ylim(0, 1)
