@@ -83,8 +83,10 @@ def stability_markdown(result: dict) -> str:
                   f"- Swing-ups ({sc['swing_up_episodes']} SDN closed loops): "
                   f"{sc['entries_into_balance']} switches into balance, "
                   f"{_pct(sc['entries_inside_certificate_fraction'])} of them inside the "
-                  f"certificate; {_pct(sc['episodes_ending_balanced_fraction'])} of episodes end "
-                  "balanced."]
+                  f"certificate, "
+                  f"{_pct(sc['entries_reaching_certificate_before_leaving_balance_fraction'])} "
+                  f"reaching it before leaving balance; "
+                  f"{_pct(sc['episodes_ending_balanced_fraction'])} of episodes end balanced."]
     lq = result["lqr_comparison"]
     lines += ["", "## Balance gains beside Drake's LQR", "", f"{lq['note']}.", "",
               "| law | gains [kp, kd] | closed-loop eigenvalues at upright |", "|---|---|---|"]
