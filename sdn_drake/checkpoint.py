@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 FORMAT = "sdn-drake-checkpoint-v1"
-MODEL_KINDS = ("sdn", "fc", "mdn")
+MODEL_KINDS = ("sdn", "fc", "mdn", "cnn")
 
 
 class CheckpointError(ValueError):

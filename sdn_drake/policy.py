@@ -34,14 +34,53 @@ class _NumpyMlp:
         return h
 
 
+class _NumpyCnn:
+    """Evaluates ``models.image.conv_encoder`` from its state-dict arrays (one image at a time
+    or a batch), in float32 as torch does."""
+
+    def __init__(self, arrays: dict, cnn: dict, path):
+        indices = sorted({int(k.split(".")[1]) for k in arrays
+                          if k.startswith("encoder.") and k.endswith(".weight")})
+        self.layers = [(arrays[f"encoder.{i}.weight"].astype(np.float32),
+                        arrays[f"encoder.{i}.bias"].astype(np.float32)) for i in indices]
+        self.strides = list(cnn["strides"])
+        self.image_size = int(cnn["image_size"])
+        if sum(w.ndim == 4 for w, _ in self.layers) != len(self.strides):
+            raise CheckpointError(f"{path}: conv layers do not match the config's CNN")
+
+    def __call__(self, images: np.ndarray) -> np.ndarray:
+        x = images.astype(np.float32).transpose(0, 3, 1, 2) / np.float32(255.0) - np.float32(0.5)
+        conv = 0
+        last = len(self.layers) - 1
+        for i, (w, b) in enumerate(self.layers):
+            if w.ndim == 4:
+                k, stride = w.shape[-1], self.strides[conv]
+                conv += 1
+                x = np.pad(x, ((0, 0), (0, 0), (k // 2, k // 2), (k // 2, k // 2)))
+                windows = np.lib.stride_tricks.sliding_window_view(x, (k, k), axis=(2, 3))
+                windows = windows[:, :, ::stride, ::stride]
+                x = np.einsum("bchwij,ocij->bohw", windows, w, optimize=True) + b[:, None, None]
+            else:
+                x = x.reshape(len(x), -1) @ w.T + b
+            if i < last:
+                x = np.maximum(x, 0.0)
+        return x
+
+
 class Policy:
-    """A checkpoint evaluated with numpy. ``kind`` is "sdn", "fc" or "mdn"."""
+    """A checkpoint evaluated with numpy. ``kind`` is "sdn", "fc", "mdn" or "cnn";
+    ``observation`` is "state" (the encoder reads the joint state) or "image" (it reads an RGB
+    camera image; the PD law still reads the joint state)."""
 
     def __init__(self, path):
         config, arrays = read_checkpoint(path)
         self.path = str(path)
         self.config = config
         self.kind = config["kind"]
+        self.observation = config.get("observation", "state")
+        if self.observation == "image":
+            self._init_image(config, arrays, path)
+            return
         try:
             self.family = PidLawFamily.from_json(config["family"])
             self.periodic = bool(config["periodic_features"])
@@ -64,6 +103,56 @@ class Policy:
         if self._mean.shape != (feature_dim(n, self.periodic),):
             raise CheckpointError(f"{path}: input normalisation has shape {self._mean.shape}, "
                                   f"expected ({feature_dim(n, self.periodic)},)")
+
+    def _init_image(self, config, arrays, path):
+        try:
+            self.family = PidLawFamily.from_json(config["family"])
+            self._cnn = _NumpyCnn(arrays, config["cnn"], path)
+            if self.kind == "sdn":
+                self.mode_table = arrays["mode_parameters.weight"].T.astype(float).copy()
+                if self.mode_table.shape != (config["num_modes"], self.family.num_learned):
+                    raise CheckpointError(f"{path}: mode table has shape "
+                                          f"{self.mode_table.shape}, the config says "
+                                          f"({config['num_modes']}, {self.family.num_learned})")
+            else:
+                self._offset = arrays["output_offset"]
+        except (KeyError, TypeError, ValueError) as err:
+            if isinstance(err, CheckpointError):
+                raise
+            raise CheckpointError(f"{path}: checkpoint does not fit its config ({err})") from err
+
+    def _check_image(self, image) -> np.ndarray:
+        image = np.asarray(image)
+        size = self._cnn.image_size
+        if image.ndim == 3:
+            image = image[None]
+        if image.ndim != 4 or image.shape[1:3] != (size, size) or image.shape[3] not in (3, 4):
+            raise ValueError(f"image must be ({size}, {size}, 3 or 4) RGB(A), or a batch of "
+                             f"them, got shape {image.shape}")
+        return image[..., :3]
+
+    def goal(self, image) -> np.ndarray:
+        """Image models: the predicted learned parameters (the goal), (n,) or (B, n)."""
+        if self.observation != "image":
+            raise ValueError(f"{self.path} is a state-input checkpoint: it has no image goal")
+        batch = self._check_image(image)
+        out = self._cnn(batch).astype(float)
+        if self.kind == "sdn":
+            goals = self.mode_table[out.argmax(-1)]
+        elif self.kind == "cnn":
+            goals = out + self._offset
+        else:
+            k = self.config["num_components"]
+            refs = out[:, k:].reshape(len(out), k, -1) + self._offset
+            goals = refs[np.arange(len(out)), out[:, :k].argmax(-1)]
+        return goals[0] if np.ndim(image) == 3 else goals
+
+    def image_mode(self, image):
+        """Image SDN: argmax mode (int, or array for a batch)."""
+        batch = self._check_image(image)
+        k = self.num_modes if self.kind == "sdn" else self.config.get("num_components", 1)
+        modes = self._cnn(batch)[:, :k].argmax(-1)
+        return int(modes[0]) if np.ndim(image) == 3 else modes
 
     @property
     def num_joints(self) -> int:
@@ -114,8 +203,17 @@ class Policy:
         params = self.family.unpack(self.mode_table[mode])
         return self.family.action(params, state[..., :n], state[..., n:])
 
-    def act(self, state):
-        """(action (n,), mode) for one state: the plain-Python controller step."""
+    def act(self, state, image=None):
+        """(action (n,), mode) for one state (and, for image models, one camera image): the
+        plain-Python controller step."""
+        if self.observation == "image":
+            if image is None:
+                raise ValueError(f"{self.path} is an image model: pass image=")
+            state = self._check_state(state)
+            n = self.num_joints
+            params = self.family.unpack(self.goal(image))
+            action = self.family.action(params, state[:n], state[n:])
+            return action, (self.image_mode(image) if self.kind in ("sdn", "mdn") else 0)
         return self.action(state), self.mode(state)
 
     def parameters(self, mode: int) -> dict[str, np.ndarray]:

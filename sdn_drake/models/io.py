@@ -20,7 +20,25 @@ def package_version() -> str:
 
 
 def save_model(model, path, family: PidLawFamily, training: dict | None = None):
-    """Writes ``model`` (SDN, FC or MDN) and everything needed to use it to ``path``."""
+    """Writes ``model`` (SDN, FC or MDN; state or image input) and everything needed to use
+    it to ``path``."""
+    from sdn_drake.models.image import (ImageGoalRegressor, ImageMixtureDensityNetwork,
+                                        ImageSwitchingDensityNetwork)
+
+    if isinstance(model, (ImageSwitchingDensityNetwork, ImageGoalRegressor,
+                          ImageMixtureDensityNetwork)):
+        kind = {ImageSwitchingDensityNetwork: "sdn", ImageGoalRegressor: "cnn",
+                ImageMixtureDensityNetwork: "mdn"}[type(model)]
+        config = {"kind": kind, "observation": "image", "cnn": model.cnn.to_json(),
+                  "family": family.to_json(), "training": training or {},
+                  "package_version": package_version()}
+        if kind == "sdn":
+            config["num_modes"] = model.num_modes
+        if kind == "mdn":
+            config["num_components"] = model.num_components
+        write_checkpoint(path, config, {k: v.detach().cpu().numpy()
+                                        for k, v in model.state_dict().items()})
+        return
     if isinstance(model, SwitchingDensityNetwork):
         arch = {"kind": "sdn", "num_modes": model.num_modes,
                 "hidden": [m.out_features for m in model.encoder if hasattr(m, "out_features")][:-1]}
@@ -32,7 +50,8 @@ def save_model(model, path, family: PidLawFamily, training: dict | None = None):
                 "hidden": [m.out_features for m in model.net if hasattr(m, "out_features")][:-1]}
     else:
         raise TypeError(f"cannot save a {type(model).__name__}")
-    config = {**arch, "periodic_features": model.periodic, "family": family.to_json(),
+    config = {**arch, "observation": "state", "periodic_features": model.periodic,
+              "family": family.to_json(),
               "training": training or {}, "package_version": package_version()}
     arrays = {k: v.detach().cpu().numpy() for k, v in model.state_dict().items()}
     write_checkpoint(path, config, arrays)
@@ -42,8 +61,27 @@ def load_model(path):
     """Rebuilds the torch module of a checkpoint (eval mode). Returns (model, config)."""
     config, arrays = read_checkpoint(path)
     family = PidLawFamily.from_json(config["family"])
-    hidden = tuple(config["hidden"])
     kind = config["kind"]
+    if config.get("observation") == "image":
+        from sdn_drake.models.image import (CnnSpec, ImageGoalRegressor,
+                                            ImageMixtureDensityNetwork,
+                                            ImageSwitchingDensityNetwork)
+        cnn = CnnSpec.from_json(config["cnn"])
+        model = {"sdn": lambda: ImageSwitchingDensityNetwork(family, config["num_modes"], cnn),
+                 "cnn": lambda: ImageGoalRegressor(family, cnn),
+                 "mdn": lambda: ImageMixtureDensityNetwork(family, config["num_components"],
+                                                           cnn)}[kind]()
+        state = {k: torch.as_tensor(v) for k, v in arrays.items()}
+        if kind == "sdn":
+            model.mode_parameters.double()
+        try:
+            model.load_state_dict(state)
+        except RuntimeError as err:
+            raise CheckpointError(f"{path}: weights do not fit the image {kind} architecture "
+                                  f"in its config ({err})") from err
+        model.eval()
+        return model, config
+    hidden = tuple(config["hidden"])
     if kind == "sdn":
         model = SwitchingDensityNetwork(family, config["num_modes"], hidden)
     elif kind == "fc":

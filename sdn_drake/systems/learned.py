@@ -19,9 +19,11 @@ def _as_policy(checkpoint) -> Policy:
 class SdnController(SampledLawController):
     """The learned hybrid controller: the SDN's switch picks a mode, that mode's PID law acts.
 
-    Works for any state-input SDN checkpoint. Ports: ``state`` in ([q, v], Drake order);
-    ``action``, ``mode`` and ``parameters`` out (see :class:`SampledLawController`), sampled at
-    ``period`` seconds (default: the law family's ``dt``).
+    Works for any SDN checkpoint; the checkpoint says what the switch reads. Ports: ``state`` in
+    ([q, v], Drake order); for image checkpoints also ``image`` in (an ImageRgba8U, e.g. an
+    RgbdSensor's colour image); ``action``, ``mode`` and ``parameters`` out (see
+    :class:`SampledLawController`), sampled at ``period`` seconds (default: the law family's
+    ``dt``).
 
     Args:
         checkpoint: a path, or a :class:`~sdn_drake.policy.Policy` loaded from one.
@@ -35,11 +37,23 @@ class SdnController(SampledLawController):
         super().__init__(policy.family, policy.mode_table,
                          policy.family.dt if period is None else period)
         self.policy = policy
+        self.image_input_port = None
+        if policy.observation == "image":
+            from pydrake.common.value import AbstractValue
+            from pydrake.systems.sensors import ImageRgba8U
+
+            size = policy._cnn.image_size
+            self.image_input_port = self.DeclareAbstractInputPort(
+                "image", AbstractValue.Make(ImageRgba8U(size, size)))
+            return
         self._layers = policy._mlp.layers
         self._mean, self._std = policy._mean, policy._std
         self._periodic = policy.periodic
 
     def select_mode(self, context, state):
+        if self.image_input_port is not None:
+            image = self.image_input_port.Eval(context)
+            return self.policy.image_mode(np.asarray(image.data)[:, :, :3])
         n = self._n
         if self._periodic:
             h = np.concatenate((np.cos(state[:n]), np.sin(state[:n]), state[n:]))

@@ -1,0 +1,290 @@
+"""The inspection scene: a PR2-style arm, a table with components, a head camera (Drake, VTK).
+
+The arm (``assets/pr2_style_arm.sdf``: torso lift + 7 arm joints) is driven by computed torque:
+a controller emits a desired joint acceleration ``u`` (rad/s^2, m/s^2 for the torso), Drake's
+``InverseDynamics`` turns it into generalised forces. Every mode's law is the joint-space PD
+``u = -kp (q - goal) - kd v`` with known gains, so only the goal (the reference point) is unknown,
+as in the paper's section 4.2. The goals are found with Drake's ``InverseKinematics``: the tool
+0.12 m above each component, pointing down.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass, field
+from importlib.resources import files
+
+import numpy as np
+from pydrake.geometry import (Box, ClippingRange, ColorRenderCamera, Cylinder, DepthRange,
+                              DepthRenderCamera, MakeRenderEngineVtk, RenderCameraCore,
+                              RenderEngineVtkParams, Sphere)
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.inverse_kinematics import InverseKinematics
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
+from pydrake.solvers import Solve
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.controllers import InverseDynamics
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.sensors import CameraInfo, RgbdSensor
+from tqdm.auto import tqdm
+
+from sdn_drake.laws import PidLawFamily
+
+ARM_SDF = files("sdn_drake.assets").joinpath("pr2_style_arm.sdf")
+JOINT_NAMES = ("torso_lift_joint", "r_shoulder_pan_joint", "r_shoulder_lift_joint",
+               "r_upper_arm_roll_joint", "r_elbow_flex_joint", "r_forearm_roll_joint",
+               "r_wrist_flex_joint", "r_wrist_roll_joint")
+RENDERER = "vtk"
+
+
+@dataclass(frozen=True)
+class Component:
+    name: str
+    xy: tuple[float, float]          # m, on the table top
+    shape: str                       # box | cylinder | sphere
+    rgba: tuple[float, float, float, float]
+
+
+@dataclass(frozen=True)
+class InspectionSpec:
+    """The scene, the controller and the tour (SI units; accelerations in rad/s^2)."""
+
+    table_height: float = 0.62
+    table_centre: tuple[float, float] = (0.62, -0.32)
+    table_size: tuple[float, float] = (0.62, 1.1)
+    components: tuple[Component, ...] = (
+        Component("red box", (0.72, 0.05), "box", (0.9, 0.1, 0.1, 1)),
+        Component("green cylinder", (0.78, -0.22), "cylinder", (0.1, 0.8, 0.2, 1)),
+        Component("blue sphere", (0.68, -0.50), "sphere", (0.15, 0.3, 0.95, 1)),
+        Component("yellow box", (0.50, -0.72), "box", (0.95, 0.85, 0.1, 1)),
+        Component("magenta cylinder", (0.50, -0.30), "cylinder", (0.9, 0.2, 0.85, 1)),
+    )
+    hover_height: float = 0.12       # m, tool above a component at its goal
+    kp: float = 6.0                  # 1/s^2   (natural frequency 2.45 rad/s)
+    kd: float = 4.9                  # 1/s     (critically damped: 2 sqrt(kp))
+    control_period: float = 0.05     # s, controller and camera rate
+    reached_tolerance: float = 0.035  # max |q - goal| (rad or m) at which a goal counts reached
+    tours: int = 10
+    image_size: int = 64
+    camera_position: tuple[float, float, float] = (-0.25, -0.2, 1.75)
+    camera_target: tuple[float, float, float] = (0.55, -0.3, 0.7)
+    camera_fov_y: float = 0.9        # rad
+
+    @property
+    def num_goals(self) -> int:
+        return len(self.components)
+
+    def law_family(self) -> PidLawFamily:
+        """Joint-space PD with known gains; the goal (reference) is learned per mode."""
+        n = len(JOINT_NAMES)
+        return PidLawFamily(num_joints=n, learned=("reference",),
+                            fixed={"kp": (-self.kp,) * n, "kd": (-self.kd,) * n,
+                                   "log_noise": (math.log(0.05),) * n},
+                            wrap_error=False, action_limit=None, dt=self.control_period)
+
+
+DEFAULT_INSPECTION = InspectionSpec()
+
+
+def load_arm(plant: MultibodyPlant):
+    """Adds the PR2-style arm to ``plant`` (welded to the world) and returns its model."""
+    return Parser(plant).AddModels(str(ARM_SDF))[0]
+
+
+@functools.lru_cache(maxsize=8)
+def _goals_cached(spec: InspectionSpec) -> np.ndarray:
+    plant = MultibodyPlant(0.0)
+    load_arm(plant)
+    plant.Finalize()
+    tool = plant.GetFrameByName("tool_frame")
+    q_nominal = np.array([0.15, -0.4, 0.6, -0.5, -1.0, 0.0, -0.6, 0.0])
+    goals = []
+    for component in spec.components:
+        ik = InverseKinematics(plant)
+        target = np.array([*component.xy, spec.table_height + spec.hover_height])
+        ik.AddPositionConstraint(tool, np.zeros(3), plant.world_frame(), target - 1e-3,
+                                 target + 1e-3)
+        ik.AddAngleBetweenVectorsConstraint(tool, [1.0, 0.0, 0.0], plant.world_frame(),
+                                            [0.0, 0.0, -1.0], 0.0, 0.25)
+        prog = ik.get_mutable_prog()
+        prog.AddQuadraticErrorCost(np.eye(plant.num_positions()), q_nominal, ik.q())
+        result = Solve(prog, q_nominal)
+        if not result.is_success():
+            raise RuntimeError(f"no goal configuration reaches the {component.name}")
+        goals.append(result.GetSolution(ik.q()))
+    return np.array(goals)
+
+
+def inspection_goals(spec: InspectionSpec = DEFAULT_INSPECTION) -> np.ndarray:
+    """(K, 8) goal configurations, one per component, by Drake's InverseKinematics."""
+    return _goals_cached(spec).copy()
+
+
+def _camera_pose(spec: InspectionSpec) -> RigidTransform:
+    """Drake camera frame: +z forward (towards the target), +x right, +y down."""
+    eye, target = np.array(spec.camera_position), np.array(spec.camera_target)
+    forward = (target - eye) / np.linalg.norm(target - eye)
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    down = np.cross(forward, right)
+    return RigidTransform(RotationMatrix(np.column_stack([right, down, forward])), eye)
+
+
+def camera_info(spec: InspectionSpec) -> CameraInfo:
+    return CameraInfo(spec.image_size, spec.image_size, spec.camera_fov_y)
+
+
+def project_to_image(points_world, spec: InspectionSpec = DEFAULT_INSPECTION) -> np.ndarray:
+    """Pixel coordinates (u right, v down) of world points (..., 3) in the head camera."""
+    X_CW = _camera_pose(spec).inverse()
+    info = camera_info(spec)
+    p = np.asarray(points_world, dtype=float)
+    pc = (X_CW.rotation().matrix() @ p.reshape(-1, 3).T).T + X_CW.translation()
+    u = info.focal_x() * pc[:, 0] / pc[:, 2] + info.center_x()
+    v = info.focal_y() * pc[:, 1] / pc[:, 2] + info.center_y()
+    return np.stack([u, v], 1).reshape(p.shape[:-1] + (2,))
+
+
+class ToolKinematics:
+    """Forward kinematics of the tool point (world frame, m) for joint configurations."""
+
+    def __init__(self):
+        self.plant = MultibodyPlant(0.0)
+        load_arm(self.plant)
+        self.plant.Finalize()
+        self._context = self.plant.CreateDefaultContext()
+        self._tool = self.plant.GetFrameByName("tool_frame")
+
+    def __call__(self, q) -> np.ndarray:
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        out = []
+        for qi in q:
+            self.plant.SetPositions(self._context, qi)
+            out.append(self.plant.CalcRelativeTransform(self._context, self.plant.world_frame(),
+                                                        self._tool).translation())
+        return np.array(out)
+
+
+def _add_scene_geometry(plant: MultibodyPlant, spec: InspectionSpec):
+    world = plant.world_body()
+    cx, cy = spec.table_centre
+    sx, sy = spec.table_size
+    plant.RegisterVisualGeometry(world, RigidTransform([cx, cy, spec.table_height - 0.025]),
+                                 Box(sx, sy, 0.05), "table_top", [0.55, 0.4, 0.25, 1.0])
+    plant.RegisterVisualGeometry(world, RigidTransform([0.0, 0.0, -0.005]),
+                                 Box(4.0, 4.0, 0.01), "floor", [0.85, 0.85, 0.85, 1.0])
+    for i, c in enumerate(spec.components):
+        shape = {"box": Box(0.07, 0.07, 0.07), "cylinder": Cylinder(0.04, 0.08),
+                 "sphere": Sphere(0.04)}[c.shape]
+        plant.RegisterVisualGeometry(world, RigidTransform([*c.xy, spec.table_height + 0.04]),
+                                     shape, f"component_{i}", list(c.rgba))
+
+
+@dataclass
+class InspectionDiagram:
+    """Handles of a built inspection diagram."""
+
+    diagram: object
+    plant: MultibodyPlant
+    controller: object
+    camera: RgbdSensor
+    spec: InspectionSpec = field(default=DEFAULT_INSPECTION)
+
+
+def build_inspection_diagram(controller, spec: InspectionSpec = DEFAULT_INSPECTION,
+                             render: bool = True) -> InspectionDiagram:
+    """Arm + scene + head camera in closed loop with ``controller``.
+
+    ``controller`` has input ports ``state`` ([q, v], 16) and, optionally, ``image`` (an
+    ImageRgba8U, connected to the camera's colour image), and an ``action`` output (desired
+    joint accelerations, 8). Drake's InverseDynamics maps the action to generalised forces.
+    """
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
+    load_arm(plant)
+    _add_scene_geometry(plant, spec)
+    plant.Finalize()
+    camera = None
+    if render:
+        scene_graph.AddRenderer(RENDERER, MakeRenderEngineVtk(RenderEngineVtkParams()))
+        core = RenderCameraCore(RENDERER, camera_info(spec), ClippingRange(0.05, 10.0),
+                                RigidTransform())
+        camera = builder.AddSystem(RgbdSensor(
+            scene_graph.world_frame_id(), _camera_pose(spec),
+            ColorRenderCamera(core, False), DepthRenderCamera(core, DepthRange(0.05, 10.0))))
+        builder.Connect(scene_graph.get_query_output_port(), camera.query_object_input_port())
+    builder.AddSystem(controller)
+    inverse_dynamics = builder.AddSystem(InverseDynamics(
+        plant, InverseDynamics.InverseDynamicsMode.kInverseDynamics))
+    builder.Connect(plant.get_state_output_port(), controller.GetInputPort("state"))
+    builder.Connect(plant.get_state_output_port(),
+                    inverse_dynamics.get_input_port_estimated_state())
+    builder.Connect(controller.GetOutputPort("action"),
+                    inverse_dynamics.get_input_port_desired_acceleration())
+    builder.Connect(inverse_dynamics.get_output_port_generalized_force(),
+                    plant.get_applied_generalized_force_input_port())
+    if controller.HasInputPort("image"):
+        if camera is None:
+            raise ValueError("an image-input controller needs render=True")
+        builder.Connect(camera.color_image_output_port(), controller.GetInputPort("image"))
+    return InspectionDiagram(builder.Build(), plant, controller, camera, spec)
+
+
+@dataclass
+class InspectionRecording:
+    """Frames at the control rate: row k is the state/image at t_k and the action held after."""
+
+    images: np.ndarray        # (T, H, W, 3) uint8
+    states: np.ndarray        # (T, 16) [q, v]
+    actions: np.ndarray       # (T, 8) desired accelerations
+    modes: np.ndarray         # (T,) active goal index (evaluation only)
+    times: np.ndarray         # (T,) s
+    render_seconds: float     # time spent rendering
+
+
+def run_inspection(handles: InspectionDiagram, num_frames: int, initial_q=None,
+                   progress: str | None = None, record_images: bool = True,
+                   stop_after_switches: int | None = None) -> InspectionRecording:
+    """Simulates up to ``num_frames`` control periods and samples state, image, action and
+    mode; with ``stop_after_switches`` it stops once the controller's mode has changed that many
+    times (10 tours of K goals: 10 K switches)."""
+    import time
+
+    spec = handles.spec
+    simulator = Simulator(handles.diagram)
+    context = simulator.get_mutable_context()
+    plant_context = handles.plant.GetMyMutableContextFromRoot(context)
+    q0 = inspection_goals(spec)[-1] if initial_q is None else np.asarray(initial_q, float)
+    handles.plant.SetPositions(plant_context, q0)
+    simulator.get_mutable_integrator().set_target_accuracy(1e-5)
+    simulator.Initialize()
+    controller_context = handles.controller.GetMyContextFromRoot(context)
+    action_port = handles.controller.GetOutputPort("action")
+    mode_port = handles.controller.GetOutputPort("mode")
+    n = handles.plant.num_positions()
+    images, states, actions, modes = [], [], [], []
+    render_s = 0.0
+    for k in tqdm(range(num_frames + 1), desc=progress, disable=progress is None, leave=False):
+        simulator.AdvanceTo(k * spec.control_period)
+        if k > 0:   # outputs now hold what was applied over [t_k-1, t_k)
+            actions.append(action_port.Eval(controller_context).copy())
+            modes.append(int(mode_port.Eval(controller_context)[0]))
+            switches = int(np.sum(np.diff(modes) != 0))
+            if stop_after_switches is not None and switches >= stop_after_switches:
+                break
+        if k == num_frames:
+            break
+        states.append(handles.plant.GetPositionsAndVelocities(plant_context).copy())
+        if record_images and handles.camera is not None:
+            start = time.perf_counter()
+            image = handles.camera.color_image_output_port().Eval(
+                handles.camera.GetMyContextFromRoot(context))
+            render_s += time.perf_counter() - start
+            images.append(np.array(image.data[:, :, :3], dtype=np.uint8))
+    count = len(actions)
+    shape = (0, spec.image_size, spec.image_size, 3)
+    return InspectionRecording(np.array(images[:count]) if images else np.zeros(shape, np.uint8),
+                               np.array(states[:count]), np.array(actions), np.array(modes),
+                               np.arange(count) * spec.control_period, render_s)

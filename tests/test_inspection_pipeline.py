@@ -1,0 +1,48 @@
+import json
+
+import pytest
+
+from sdn_drake.tasks.inspection import InspectionPipelineConfig, run_inspection_pipeline
+from sdn_drake.tasks.sweep import run_inspection_sweep
+
+
+@pytest.fixture(scope="module")
+def quick_inspection_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("inspection") / "run"
+    metrics = run_inspection_pipeline(out, InspectionPipelineConfig.quick(workers=1),
+                                      progress=False)
+    return out, metrics
+
+
+@pytest.mark.slow
+def test_quick_inspection_pipeline_writes_its_report(quick_inspection_run):
+    out, metrics = quick_inspection_run
+    for name in ("metrics.json", "report.md", "sdn.npz", "switching_sequence.png",
+                 "goals_in_image.png", "rollouts_in_image.png", "inspection_demonstrations.npz"):
+        assert (out / name).is_file(), name
+    on_disk = json.loads((out / "metrics.json").read_text())
+    assert set(on_disk["rmse_deg"]) == {"sdn", "cnn", "mdn"}
+    assert 0 <= on_disk["goals_recovered"] <= 5
+    assert {"goals_reached_in_order", "frames"} <= set(on_disk["closed_loop"])
+    assert all(g["verdict"] == "asymptotically stable" for g in on_disk["goal_stability"])
+    assert on_disk["data"]["render_fps"] > 0
+
+
+@pytest.mark.slow
+def test_sweep_resumes_without_redoing_finished_runs(quick_inspection_run, tmp_path):
+    out, _ = quick_inspection_run
+    data = out / "inspection_demonstrations.npz"
+    summary = run_inspection_sweep(tmp_path, repeats=1, workers=1, epochs=1, data_path=data,
+                                   batch_sizes=(16,), progress=False)
+    assert len(summary["settings"]) == 4
+    runs = sorted((tmp_path / "runs").glob("*.json"))
+    assert len(runs) == 4
+    stamps = {p.name: p.stat().st_mtime_ns for p in runs}
+    runs[0].unlink()                      # as if the sweep had been killed before this run
+    run_inspection_sweep(tmp_path, repeats=1, workers=1, epochs=1, data_path=data,
+                         batch_sizes=(16,), progress=False)
+    for p in sorted((tmp_path / "runs").glob("*.json")):
+        if p.name != runs[0].name:
+            assert p.stat().st_mtime_ns == stamps[p.name]
+    assert runs[0].is_file()
+    assert (tmp_path / "rmse_kde.png").is_file() and (tmp_path / "sweep.md").is_file()
