@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 OUT ?= out/pendulum
 
-.PHONY: demo test bench install clean
+.PHONY: demo test bench inspection sweep install clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -20,6 +20,12 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q
+
+inspection: $(STAMP)
+	$(VENV)/bin/sdn-drake inspection --out out/inspection
+
+sweep: $(STAMP)
+	$(VENV)/bin/sdn-drake sweep inspection --out out/sweep
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_pendulum.py

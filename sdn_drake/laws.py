@@ -107,21 +107,21 @@ class PidLawFamily:
         fill = math.log(0.1) if name == "log_noise" else 0.0
         return np.full(self.num_joints, fill)
 
+    def packed_slices(self) -> dict[str, slice]:
+        """Where each learned parameter lies in a packed vector."""
+        n = self.num_joints
+        return {name: slice(i * n, (i + 1) * n) for i, name in enumerate(self.learned)}
+
     def unpack(self, packed) -> dict[str, np.ndarray]:
         """Packed parameters (..., num_learned) -> a dict of all five parameters (..., n)."""
         packed = np.asarray(packed, dtype=float)
         if packed.shape[-1] != self.num_learned:
             raise ValueError(f"expected {self.num_learned} packed law parameters, "
                              f"got shape {packed.shape}")
-        n = self.num_joints
-        out = {}
-        for name in PARAMETER_NAMES:
-            if name in self.learned:
-                i = self.learned.index(name)
-                out[name] = packed[..., i * n:(i + 1) * n]
-            else:
-                out[name] = np.broadcast_to(self.default(name), packed.shape[:-1] + (n,))
-        return out
+        slices = self.packed_slices()
+        shape = packed.shape[:-1] + (self.num_joints,)
+        return {name: packed[..., slices[name]] if name in slices
+                else np.broadcast_to(self.default(name), shape) for name in PARAMETER_NAMES}
 
     def pack(self, params: Mapping[str, np.ndarray]) -> np.ndarray:
         """Inverse of :meth:`unpack` for the learned names."""
@@ -175,16 +175,11 @@ class PidLawFamily:
     def unpack_torch(self, packed):
         """Torch version of :meth:`unpack` (keeps gradients)."""
         import torch
-        n = self.num_joints
-        out = {}
-        for name in PARAMETER_NAMES:
-            if name in self.learned:
-                i = self.learned.index(name)
-                out[name] = packed[..., i * n:(i + 1) * n]
-            else:
-                out[name] = torch.as_tensor(self.default(name), dtype=packed.dtype).expand(
-                    packed.shape[:-1] + (n,))
-        return out
+        slices = self.packed_slices()
+        shape = packed.shape[:-1] + (self.num_joints,)
+        return {name: packed[..., slices[name]] if name in slices
+                else torch.as_tensor(self.default(name), dtype=packed.dtype).expand(shape)
+                for name in PARAMETER_NAMES}
 
     def action_mean_torch(self, params, q, v, history_sum=None, history_count=None):
         """Torch version of :meth:`action_mean` (same formula, differentiable)."""

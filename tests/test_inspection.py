@@ -126,3 +126,13 @@ def test_image_policy_rejects_wrong_image(tmp_path):
         policy.goal(np.zeros((32, 32, 3), np.uint8))
     with pytest.raises(ValueError, match="pass image"):
         policy.act(np.zeros(16))
+
+
+def test_image_training_is_reproducible(two_goal_tour):
+    _, rec = two_goal_tour
+    family = TWO_GOALS.law_family()
+    config = ImageTrainingConfig(num_modes=2, epochs=2)
+    tables = [train_image_model("sdn", rec.images[:80], rec.states[:80], rec.actions[:80],
+                                family, config, seed=3)[0].mode_table().numpy()
+              for _ in range(2)]
+    np.testing.assert_array_equal(tables[0], tables[1])

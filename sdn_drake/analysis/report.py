@@ -116,12 +116,20 @@ def _certified_region_figure(result: dict, policy: Policy, path: Path):
             continue
         boundary = np.array(c["boundary"])
         boundary = np.vstack([boundary, boundary[:1]])
-        ax.plot(np.mod(boundary[:, 0], 2 * math.pi) - math.pi, boundary[:, 1], "k-", lw=2,
-                label=f"mode {m['mode']} certificate ({c['equilibrium']})")
+        theta = np.mod(boundary[:, 0], 2 * math.pi) - math.pi
+        speed = boundary[:, 1].copy()
+        jumps = np.flatnonzero(np.abs(np.diff(theta)) > math.pi) + 1   # the curve wraps at +-pi
+        theta, speed = np.insert(theta, jumps, np.nan), np.insert(speed, jumps, np.nan)
+        ax.plot(theta, speed, "k-", lw=2, label=f"mode {m['mode']} certificate "
+                                                 f"({c['equilibrium']})")
     ax.set_xlabel(r"$\theta$ from upright (rad)")
     ax.set_ylabel(r"$\dot\theta$ (rad/s)")
     ax.set_title("certified regions of attraction over the SDN's mode map")
-    ax.legend(loc="upper right", fontsize=8)
+    handles, labels = ax.get_legend_handles_labels()
+    for k in range(policy.num_modes):
+        handles.append(plt.Rectangle((0, 0), 1, 1, color=MODE_COLOURS(k % 3), alpha=0.55))
+        labels.append(f"SDN picks mode {k}")
+    ax.legend(handles, labels, loc="upper right", fontsize=8)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 

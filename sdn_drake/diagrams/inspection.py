@@ -28,7 +28,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.sensors import CameraInfo, RgbdSensor
-from tqdm.auto import tqdm
+from tqdm import tqdm
 
 from sdn_drake.laws import PidLawFamily
 

@@ -16,7 +16,7 @@ from pydrake.examples import PendulumPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, RandomSource
-from tqdm.auto import tqdm
+from tqdm import tqdm
 
 from sdn_drake.pendulum import GYM_PENDULUM, PendulumSpec
 

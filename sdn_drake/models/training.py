@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 import torch
-from tqdm.auto import tqdm
+from tqdm import tqdm
 
 from sdn_drake.laws import PidLawFamily, censored_normal_log_prob
 from sdn_drake.models.networks import (FullyConnectedPolicy, MixtureDensityNetwork,

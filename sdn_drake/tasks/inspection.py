@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
-from tqdm.auto import tqdm
+from tqdm import tqdm
 
 from sdn_drake.diagrams.inspection import DEFAULT_INSPECTION, InspectionSpec
 from sdn_drake.models.image_training import ImageTrainingConfig

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from tqdm.auto import tqdm
+from tqdm import tqdm
 
 from sdn_drake.demonstrations import Demonstrations
 from sdn_drake.evaluation import best_mode_matching, gain_relative_errors, mode_agreement
