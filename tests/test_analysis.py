@@ -6,7 +6,7 @@ import pytest
 from sdn_drake.analysis import classify, mode_closed_loop, mode_equilibria, region_of_attraction
 from sdn_drake.analysis.pendulum import _configure, check_certificate, check_pendulum_checkpoint
 from sdn_drake.analysis.stability import linearize_closed_loop
-from sdn_drake.checkpoint import CheckpointError, read_checkpoint, write_checkpoint
+from sdn_drake.checkpoint import CheckpointError
 from sdn_drake.laws import PidLawFamily
 from sdn_drake.models.io import save_model
 from sdn_drake.models.networks import SwitchingDensityNetwork

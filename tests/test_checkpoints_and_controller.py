@@ -139,3 +139,26 @@ def test_checkpoint_loading_never_unpickles(small_models, tmp_path):
              config=np.array([{"kind": "sdn"}], dtype=object))
     with pytest.raises(CheckpointError):
         sdn_drake.load(pickled)
+
+
+def test_integral_history_is_drake_state_and_matches_the_law():
+    """A family with an integral term keeps its last L positions as discrete state; the actions
+    in closed loop equal the law evaluated on the logged history."""
+    from sdn_drake.laws import PidLawFamily, history_sums
+    from sdn_drake.systems import SampledLawController
+
+    family = PidLawFamily(num_joints=1, learned=("kp", "kd", "ki"),
+                          fixed={"reference": (math.pi,)}, wrap_error=True, action_limit=2.0,
+                          integral_window=3, dt=GYM_PENDULUM.control_period)
+
+    class OneLaw(SampledLawController):
+        def select_mode(self, context, state):
+            return 0
+
+    controller = OneLaw(family, [[-10.0, -2.0, -1.5]], family.dt)
+    assert controller.num_discrete_state_groups() == 4          # action, mode, params, history
+    r = PendulumClosedLoop(controller).rollout([math.pi + 0.3, 0.0], steps=40)
+    total, count = history_sums(r.states[:, :1], np.zeros(len(r.states), int), 3)
+    expected = family.action(family.unpack(np.array([-10.0, -2.0, -1.5])), r.states[:, :1],
+                             r.states[:, 1:], total, count)[:, 0]
+    np.testing.assert_allclose(r.actions, expected, atol=1e-12)

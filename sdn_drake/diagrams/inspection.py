@@ -263,7 +263,6 @@ def run_inspection(handles: InspectionDiagram, num_frames: int, initial_q=None,
     controller_context = handles.controller.GetMyContextFromRoot(context)
     action_port = handles.controller.GetOutputPort("action")
     mode_port = handles.controller.GetOutputPort("mode")
-    n = handles.plant.num_positions()
     images, states, actions, modes = [], [], [], []
     render_s = 0.0
     for k in tqdm(range(num_frames + 1), desc=progress, disable=progress is None, leave=False):

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import platform
 import shutil
 import time
@@ -21,9 +20,8 @@ from tqdm import tqdm
 
 from sdn_drake.demonstrations import Demonstrations
 from sdn_drake.evaluation import best_mode_matching, gain_relative_errors, mode_agreement
-from sdn_drake.models.switching import TemperatureSchedule
 from sdn_drake.models.training import BaselineConfig, SdnConfig
-from sdn_drake.pendulum import GYM_PENDULUM, upright_error
+from sdn_drake.pendulum import GYM_PENDULUM
 from sdn_drake.policy import Policy
 from sdn_drake.systems.teacher import MODE_NAMES, EnergyTeacherGains, teacher_mode
 from sdn_drake.tasks.common import atomic_output_dir, default_workers, worker_pool, write_json

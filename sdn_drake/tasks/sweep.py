@@ -31,7 +31,6 @@ def settings(batch_sizes=BATCH_SIZES):
 
 
 def _run_job(data_path: str, out_path: str, setting: dict, seed: int, epochs: int):
-    from sdn_drake.diagrams.inspection import DEFAULT_INSPECTION  # noqa: F401
     from sdn_drake.laws import PidLawFamily
     from sdn_drake.models.image_training import (ImageTrainingConfig, predict_goals,
                                                  train_image_model)
@@ -103,13 +102,23 @@ def _record(path: Path):
                                      "goals": goals.tolist(), "tours": spec.tours})
 
 
+KDE_GRID = np.linspace(-3.5, 2.5, 400)
+KDE_BANDWIDTH = 0.1     # in log10 units
+
+
+def log_kde(values) -> np.ndarray:
+    """Gaussian kernel density on KDE_GRID with a fixed bandwidth (many per-frame errors are
+    exactly 0, which would collapse a data-scaled bandwidth)."""
+    z = (KDE_GRID[:, None] - np.asarray(values)[None]) / KDE_BANDWIDTH
+    return np.exp(-0.5 * z * z).mean(1) / (KDE_BANDWIDTH * np.sqrt(2 * np.pi))
+
+
 def summarise_sweep(out) -> dict:
     """sweep.json, sweep.md and rmse_kde.png from the finished runs in ``out/runs``."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from scipy.stats import gaussian_kde
 
     out = Path(out)
     groups: dict[str, list[dict]] = {}
@@ -118,6 +127,10 @@ def summarise_sweep(out) -> dict:
         name = path.stem.rsplit("_r", 1)[0]
         groups.setdefault(name, []).append(result)
     rows = []
+    order = sorted(groups, key=lambda name: (groups[name][0]["setting"]["batch_size"],
+                                             not groups[name][0]["setting"]["anneal"],
+                                             not groups[name][0]["setting"]["regulariser"]))
+    groups = {name: groups[name] for name in order}
     for name, results in groups.items():
         rmse = np.array([r["rmse_deg"] for r in results])
         rows.append({"setting": name, **results[0]["setting"], "runs": len(results),
@@ -142,12 +155,12 @@ def summarise_sweep(out) -> dict:
             if results[0]["setting"]["batch_size"] != batch:
                 continue
             values = np.log10(np.concatenate([r["rmse_deg_per_frame"] for r in results]) + 1e-3)
-            grid = np.linspace(-3, 2, 300)
-            density = gaussian_kde(values)(grid) if np.ptp(values) > 0 else np.zeros_like(grid)
-            ax.plot(grid, density, label=name.split("_", 1)[1])
+            ax.plot(KDE_GRID, log_kde(values), label=name.split("_", 1)[1])
         ax.set_title(f"batch size {batch}")
-        ax.set_xlabel("log10 per-frame RMSE (deg)")
-    axes[0].set_ylabel("density")
+        ax.set_xlabel("log10(per-frame RMSE in deg + 0.001)")
+        ax.set_yscale("log")
+        ax.set_ylim(1e-4, 10)
+    axes[0].set_ylabel("density (log scale)")
     axes[0].legend(fontsize=7)
     fig.savefig(out / "rmse_kde.png", dpi=110)
     plt.close(fig)
