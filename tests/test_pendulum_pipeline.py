@@ -27,8 +27,9 @@ def test_same_seed_gives_identical_metrics(quick_pendulum_run, tmp_path):
     _, first = quick_pendulum_run
     second = run_pendulum_pipeline(tmp_path / "again", PendulumPipelineConfig.quick(workers=2),
                                    progress=False)
-    # Equal to 1e-12 relative: numpy's SIMD reductions may differ in the last bit between
-    # processes (memory alignment), which no reported digit shows.
+    # Equal to 1e-9 relative. Two processes training the same restart were measured to differ
+    # by up to ~1e-12 in the weights (torch CPU kernels; not MKL's reproducibility mode, not
+    # Python's hash seed), and short closed loops carry that through; no reported digit shows it.
     for key in ("controllers", "learned_modes", "demonstrations", "sdn_seeds", "chosen_seed"):
         _assert_same(first[key], second[key], key)
 
@@ -44,7 +45,7 @@ def _assert_same(a, b, where):
         for i, (x, y) in enumerate(zip(a, b)):
             _assert_same(x, y, f"{where}[{i}]")
     elif isinstance(a, float):
-        assert a == pytest.approx(b, rel=1e-12, abs=1e-15), where
+        assert a == pytest.approx(b, rel=1e-9, abs=1e-12), where
     else:
         assert a == b, where
 

@@ -1,6 +1,11 @@
-"""Diagram builders: the pendulum closed loop, rollouts, evaluation, demonstration recording."""
+"""Diagram builders: the pendulum and the inspection arm in closed loop, rollouts, recording."""
 
+from sdn_drake.diagrams.inspection import (DEFAULT_INSPECTION, InspectionSpec,
+                                           build_inspection_diagram, inspection_goals,
+                                           run_inspection)
 from sdn_drake.diagrams.pendulum import (PendulumClosedLoop, Rollout, evaluate_closed_loop,
-                                         set_pendulum_parameters)
+                                         record_demonstrations, set_pendulum_parameters)
 
-__all__ = ["PendulumClosedLoop", "Rollout", "evaluate_closed_loop", "set_pendulum_parameters"]
+__all__ = ["PendulumClosedLoop", "Rollout", "evaluate_closed_loop", "record_demonstrations",
+           "set_pendulum_parameters", "InspectionSpec", "DEFAULT_INSPECTION",
+           "build_inspection_diagram", "inspection_goals", "run_inspection"]

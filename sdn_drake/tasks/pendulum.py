@@ -352,8 +352,11 @@ def _report(m: dict, config: PendulumPipelineConfig) -> str:
               f"reward alone: {t['seeds_within_3pct_reward']}",
               f"- chosen SDN beats the FC baseline: {'yes' if t['chosen_sdn_beats_fc'] else 'no'}",
               "", "## How the problem was set up, and why", "",
-              "- **Teacher.** pump u = +2 θ̇, spin u = −0.25 θ̇, balance u = −10 e − 2 θ̇, balance "
-              "used within 0.6 rad of upright *where the balance law does not saturate*, else pump "
+              f"- **Teacher.** pump u = +{config.teacher.pump_kd:g} θ̇, spin u = "
+              f"−{config.teacher.spin_kd:g} θ̇, balance u = {config.teacher.balance_kp:g} e "
+              f"{config.teacher.balance_kd:+g} θ̇, balance used within "
+              f"{config.teacher.balance_angle:g} rad of upright *where the balance law does not "
+              "saturate*, else pump "
               "below the upright energy and spin above it. The spin gain is small so spin rarely "
               "saturates; balance is never saturated by construction; pump saturates at high "
               "speed but not around every swing's turning points. Every law's gains are visible "
