@@ -49,6 +49,16 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _pipeline_config(config_class, args):
+    """A pipeline config from the shared options: --seed, --seeds, --workers, --quick."""
+    overrides = {"seed": args.seed}
+    if args.seeds is not None:
+        overrides["num_seeds"] = args.seeds
+    if args.workers is not None:
+        overrides["workers"] = args.workers
+    return config_class.quick(**overrides) if args.quick else config_class(**overrides)
+
+
 def main(argv=None) -> int:
     import signal
 
@@ -58,13 +68,7 @@ def main(argv=None) -> int:
     if args.command == "pendulum":
         from sdn_drake.tasks.pendulum import PendulumPipelineConfig, run_pendulum_pipeline
 
-        overrides = {"seed": args.seed}
-        if args.seeds is not None:
-            overrides["num_seeds"] = args.seeds
-        if args.workers is not None:
-            overrides["workers"] = args.workers
-        config = (PendulumPipelineConfig.quick(**overrides) if args.quick
-                  else PendulumPipelineConfig(**overrides))
+        config = _pipeline_config(PendulumPipelineConfig, args)
         metrics = run_pendulum_pipeline(args.out, config, progress=not args.no_progress)
         c = metrics["controllers"]
         print("mean per-step reward: " + ", ".join(f"{k} {v['mean_reward']:.3f}"
@@ -73,13 +77,7 @@ def main(argv=None) -> int:
     elif args.command == "inspection":
         from sdn_drake.tasks.inspection import InspectionPipelineConfig, run_inspection_pipeline
 
-        overrides = {"seed": args.seed}
-        if args.seeds is not None:
-            overrides["num_seeds"] = args.seeds
-        if args.workers is not None:
-            overrides["workers"] = args.workers
-        config = (InspectionPipelineConfig.quick(**overrides) if args.quick
-                  else InspectionPipelineConfig(**overrides))
+        config = _pipeline_config(InspectionPipelineConfig, args)
         metrics = run_inspection_pipeline(args.out, config, progress=not args.no_progress)
         print("goal RMSE (deg): " + ", ".join(f"{k} {v:.3f}"
                                              for k, v in metrics["rmse_deg"].items()))

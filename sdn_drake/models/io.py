@@ -71,16 +71,9 @@ def load_model(path):
                  "cnn": lambda: ImageGoalRegressor(family, cnn),
                  "mdn": lambda: ImageMixtureDensityNetwork(family, config["num_components"],
                                                            cnn)}[kind]()
-        state = {k: torch.as_tensor(v) for k, v in arrays.items()}
         if kind == "sdn":
             model.mode_parameters.double()
-        try:
-            model.load_state_dict(state)
-        except RuntimeError as err:
-            raise CheckpointError(f"{path}: weights do not fit the image {kind} architecture "
-                                  f"in its config ({err})") from err
-        model.eval()
-        return model, config
+        return _load_weights(model, arrays, path, f"image {kind}"), config
     hidden = tuple(config["hidden"])
     if kind == "sdn":
         model = SwitchingDensityNetwork(family, config["num_modes"], hidden)
@@ -90,12 +83,14 @@ def load_model(path):
     else:
         model = MixtureDensityNetwork(family.num_joints, config["periodic_features"],
                                       config["num_components"], hidden)
-    model = model.double()
-    state = {k: torch.as_tensor(v) for k, v in arrays.items()}
+    return _load_weights(model.double(), arrays, path, kind), config
+
+
+def _load_weights(model, arrays, path, what: str):
+    """Loads checkpoint arrays into ``model`` (eval mode), or says why they do not fit."""
     try:
-        model.load_state_dict(state)
+        model.load_state_dict({k: torch.as_tensor(v) for k, v in arrays.items()})
     except RuntimeError as err:
-        raise CheckpointError(f"{path}: weights do not fit the {kind} architecture in its "
+        raise CheckpointError(f"{path}: weights do not fit the {what} architecture in its "
                               f"config ({err})") from err
-    model.eval()
-    return model, config
+    return model.eval()
