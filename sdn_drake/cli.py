@@ -94,7 +94,8 @@ def main(argv=None) -> int:
 
         try:
             analyse_to_folder(args.checkpoint, args.out,
-                              swing_up_episodes=args.swing_up_episodes, seed=args.seed)
+                              swing_up_episodes=args.swing_up_episodes, seed=args.seed,
+                              progress=True)
         except CheckpointError as err:
             print(f"sdn-drake analyse: {err}", file=sys.stderr)
             return 2

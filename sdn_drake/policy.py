@@ -147,11 +147,20 @@ class Policy:
             goals = refs[np.arange(len(out)), out[:, :k].argmax(-1)]
         return goals[0] if np.ndim(image) == 3 else goals
 
-    def image_mode(self, image):
-        """Image SDN: argmax mode (int, or array for a batch)."""
+    def switch_probabilities(self, image) -> np.ndarray:
+        """Image SDN: softmax of the switch logits; image MDN: mixture weights; (K,) or (B, K)."""
+        if self.observation != "image" or self.kind not in ("sdn", "mdn"):
+            raise ValueError(f"{self.path} is not an image SDN or MDN: it has no switch")
         batch = self._check_image(image)
-        k = self.num_modes if self.kind == "sdn" else self.config.get("num_components", 1)
-        modes = self._cnn(batch)[:, :k].argmax(-1)
+        k = self.num_modes if self.kind == "sdn" else self.config["num_components"]
+        logits = self._cnn(batch)[:, :k].astype(float)
+        p = np.exp(logits - logits.max(-1, keepdims=True))
+        p /= p.sum(-1, keepdims=True)
+        return p[0] if np.ndim(image) == 3 else p
+
+    def image_mode(self, image):
+        """Image SDN: argmax mode; image MDN: most probable component (int, or array)."""
+        modes = np.atleast_2d(self.switch_probabilities(image)).argmax(-1)
         return int(modes[0]) if np.ndim(image) == 3 else modes
 
     @property
@@ -161,6 +170,11 @@ class Policy:
     @property
     def num_modes(self) -> int:
         return len(self.mode_table) if self.kind == "sdn" else 1
+
+    def _require_state_model(self, what: str):
+        if self.observation == "image":
+            raise ValueError(f"{self.path} is an image model: {what} needs the camera image; "
+                             "use act(state, image) or goal(image)")
 
     def _check_state(self, state) -> np.ndarray:
         state = np.asarray(state, dtype=float)
@@ -177,6 +191,7 @@ class Policy:
 
     def mode(self, state) -> np.ndarray | int:
         """Active mode index (SDN: argmax of the switch logits; MDN: most probable component)."""
+        self._require_state_model("mode(state)")
         state = self._check_state(state)
         out = self._net(state)
         if self.kind == "fc":
@@ -187,6 +202,7 @@ class Policy:
 
     def action(self, state) -> np.ndarray:
         """Saturated action (..., n) in N·m for state(s) (..., 2n)."""
+        self._require_state_model("action(state)")
         state = self._check_state(state)
         out = self._net(state)
         n = self.num_joints

@@ -126,6 +126,14 @@ def test_image_policy_rejects_wrong_image(tmp_path):
         policy.goal(np.zeros((32, 32, 3), np.uint8))
     with pytest.raises(ValueError, match="pass image"):
         policy.act(np.zeros(16))
+    with pytest.raises(ValueError, match="image model"):
+        policy.action(np.zeros(16))
+    from sdn_drake.checkpoint import CheckpointError
+    from sdn_drake.systems import PolicyController
+    with pytest.raises(CheckpointError, match="image"):
+        PolicyController(tmp_path / "m.npz")
+    p = policy.switch_probabilities(np.zeros((3, 64, 64, 3), np.uint8))
+    np.testing.assert_allclose(p.sum(-1), 1.0)
 
 
 def test_image_training_is_reproducible(two_goal_tour):

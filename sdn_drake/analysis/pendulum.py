@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.examples import PendulumPlant
+from tqdm import tqdm
 from pydrake.symbolic import Polynomial, Variable
 from pydrake.systems.analysis import RegionOfAttraction, RegionOfAttractionOptions, Simulator
 from pydrake.systems.controllers import LinearQuadraticRegulator
@@ -220,9 +221,7 @@ def region_of_attraction(kp: float, kd: float, equilibrium, reference: float,
     system, variables = taylor_model(kp, kd, equilibrium, reference, spec)
     context = system.CreateDefaultContext()
     context.SetContinuousState([0.0, 0.0])
-    a_matrix = np.array([[0.0, 1.0], [-spec.gravity_coefficient * math.cos(equilibrium[0])
-                                      + spec.torque_coefficient * kp,
-                                      spec.torque_coefficient * kd]])
+    a_matrix = Linearize(system, context).A()      # of the very model being certified
     z = np.array(variables)
     best = None
     for ratio in (0.01, 0.1, 1.0, 10.0, 100.0):
@@ -304,9 +303,8 @@ def check_certificate(policy: Policy, mode: int, cert: Certificate, reference: f
     law = policy.parameters(mode)
     kp, kd = float(law["kp"][0]), float(law["kd"][0])
     # long enough to settle: at least 8 time constants of the slowest linearised mode
-    a_matrix = np.array([[0.0, 1.0], [-spec.gravity_coefficient * math.cos(cert.equilibrium[0])
-                                      + spec.torque_coefficient * kp,
-                                      spec.torque_coefficient * kd]])
+    a_matrix = linearize_closed_loop(mode_closed_loop(kp, kd, reference, spec.torque_limit),
+                                     _configure(spec), cert.equilibrium)
     slowest = float(np.min(-np.real(np.linalg.eigvals(a_matrix))))
     duration = max(duration, 8.0 / slowest)
     boundary = cert.boundary(samples)
@@ -375,7 +373,7 @@ def energy_effect(policy: Policy, mode: int, grid_states, spec=GYM_PENDULUM) -> 
 
 
 def sequential_composition(policy: Policy, balance_mode: int, cert: Certificate, grid_states,
-                           initial_states, spec=GYM_PENDULUM) -> dict:
+                           initial_states, spec=GYM_PENDULUM, progress: str | None = None) -> dict:
     """Do the learned modes compose (Burridge et al. 1999)?
 
     - On the grid: the fraction of states where the SDN picks the balance mode that lie inside
@@ -391,7 +389,7 @@ def sequential_composition(policy: Policy, balance_mode: int, cert: Certificate,
     inside = cert.contains(grid_states)
     loop = PendulumClosedLoop(SdnController(policy), spec)
     entries, entries_inside, entries_reaching, balanced = 0, 0, 0, 0
-    for x0 in initial_states:
+    for x0 in tqdm(initial_states, desc=progress, disable=progress is None, leave=False):
         r = loop.rollout(x0)
         is_balance = r.modes == balance_mode
         inside_now = cert.contains(r.states)
@@ -419,7 +417,8 @@ def sequential_composition(policy: Policy, balance_mode: int, cert: Certificate,
 def analyse_pendulum_checkpoint(checkpoint, teacher_gains: tuple[float, float] | None = None,
                                 grid_resolution: int = 201, boundary_samples: int = 32,
                                 swing_up_episodes: int = 100, seed: int = 0,
-                                spec: PendulumSpec = GYM_PENDULUM) -> dict:
+                                spec: PendulumSpec = GYM_PENDULUM,
+                                progress: bool = False) -> dict:
     """The whole analysis of one pendulum SDN checkpoint, as the dict of ``stability.json``."""
     from sdn_drake.tasks.pendulum_figures import state_grid
 
@@ -461,7 +460,8 @@ def analyse_pendulum_checkpoint(checkpoint, teacher_gains: tuple[float, float] |
         balance = upright[0]
         initial = spec.sample_initial_states(swing_up_episodes, seed + 20_000)
         composition = sequential_composition(policy, balance, certificates[balance][0], grid,
-                                             initial, spec)
+                                             initial, spec,
+                                             "composition swing-ups" if progress else None)
         composition["balance_mode"] = balance
     learned = None
     if balance is not None:

@@ -208,18 +208,6 @@ def predict_goals(model, images, batch: int = 256) -> np.ndarray:
     return torch.cat(out).numpy()
 
 
-def mixture_weights(model, images, batch: int = 256) -> np.ndarray:
-    """(N, K) switch probabilities (SDN: softmax of logits) or mixture weights (MDN)."""
-    out = []
-    with torch.no_grad():
-        for i in range(0, len(images), batch):
-            chunk = images[i:i + batch]
-            logits = (model.logits(chunk) if isinstance(model, ImageSwitchingDensityNetwork)
-                      else model(chunk)[0])
-            out.append(torch.softmax(logits, -1))
-    return torch.cat(out).numpy()
-
-
 def image_training_nll(model: ImageSwitchingDensityNetwork, images, states, actions) -> float:
     """Mean negative log marginal likelihood (nats per frame) with the softmax switch: the
     label-free score for choosing among image SDN restarts."""

@@ -39,15 +39,16 @@ def save_model(model, path, family: PidLawFamily, training: dict | None = None):
         write_checkpoint(path, config, {k: v.detach().cpu().numpy()
                                         for k, v in model.state_dict().items()})
         return
+    def hidden(mlp):
+        return [m.out_features for m in mlp if hasattr(m, "out_features")][:-1]
+
     if isinstance(model, SwitchingDensityNetwork):
-        arch = {"kind": "sdn", "num_modes": model.num_modes,
-                "hidden": [m.out_features for m in model.encoder if hasattr(m, "out_features")][:-1]}
+        arch = {"kind": "sdn", "num_modes": model.num_modes, "hidden": hidden(model.encoder)}
     elif isinstance(model, FullyConnectedPolicy):
-        arch = {"kind": "fc", "hidden": [m.out_features for m in model.net
-                                         if hasattr(m, "out_features")][:-1]}
+        arch = {"kind": "fc", "hidden": hidden(model.net)}
     elif isinstance(model, MixtureDensityNetwork):
         arch = {"kind": "mdn", "num_components": model.num_components,
-                "hidden": [m.out_features for m in model.net if hasattr(m, "out_features")][:-1]}
+                "hidden": hidden(model.net)}
     else:
         raise TypeError(f"cannot save a {type(model).__name__}")
     config = {**arch, "observation": "state", "periodic_features": model.periodic,

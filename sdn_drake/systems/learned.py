@@ -76,6 +76,9 @@ class PolicyController(LeafSystem):
     def __init__(self, checkpoint, period: float | None = None):
         super().__init__()
         self.policy = _as_policy(checkpoint)
+        if self.policy.observation != "state":
+            raise CheckpointError(f"{self.policy.path}: PolicyController runs state-input "
+                                  f"baselines; this is an image {self.policy.kind!r} model")
         n = self.policy.num_joints
         period = self.policy.family.dt if period is None else period
         self.DeclareVectorInputPort("state", 2 * n)

@@ -276,10 +276,7 @@ def _figures(work: Path, recording, goals, half, spec):
     fig, axes = plt.subplots(3, 1, figsize=(10, 6), sharex=True, constrained_layout=True)
     for ax, policy, title in ((axes[0], sdn, "SDN switch probabilities"),
                               (axes[1], mdn, "MDN mixture weights")):
-        logits = policy._cnn(test_images)[:, :policy.num_modes if policy.kind == "sdn"
-                                          else policy.config["num_components"]]
-        p = np.exp(logits - logits.max(1, keepdims=True))
-        p /= p.sum(1, keepdims=True)
+        p = policy.switch_probabilities(test_images)
         ax.stackplot(np.arange(len(p)), p.T)
         ax.set_ylabel("weight")
         ax.set_title(title)
@@ -309,10 +306,10 @@ def _figures(work: Path, recording, goals, half, spec):
     step = max(1, len(test_images) // 24)
     for i in range(0, len(test_images), step):
         q, v = recording.states[half + i, :n].copy(), recording.states[half + i, n:].copy()
-        goal = sdn.goal(test_images[i])
+        law = sdn.family.unpack(sdn.goal(test_images[i]))
         path = []
-        for _ in range(30):          # 1.5 s of the computed-torque PD loop (exact: q'' = u)
-            u = -spec.kp * (q - goal) - spec.kd * v
+        for _ in range(30):          # 1.5 s of the computed-torque PD loop (q'' = u)
+            u = sdn.family.action(law, q, v)
             v = v + spec.control_period * u
             q = q + spec.control_period * v
             path.append(q.copy())

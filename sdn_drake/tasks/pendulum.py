@@ -231,7 +231,8 @@ def run_pendulum_pipeline(out, config: PendulumPipelineConfig = PendulumPipeline
         stability_dir.mkdir()
         stability = analyse_pendulum_checkpoint(
             chosen_policy, teacher_gains=(config.teacher.balance_kp, config.teacher.balance_kd),
-            swing_up_episodes=config.stability_episodes, seed=config.seed, spec=spec)
+            swing_up_episodes=config.stability_episodes, seed=config.seed, spec=spec,
+            progress=progress)
         stability["checkpoint"] = "sdn.npz"
         write_stability_report(stability, chosen_policy, stability_dir)
         metrics["stability"] = _stability_summary(stability)
