@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 OUT ?= out/pendulum
 
-.PHONY: demo test bench inspection sweep install clean
+.PHONY: demo test bench inspection sweep notebooks install clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -29,6 +29,9 @@ sweep: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_pendulum.py
+
+notebooks: $(STAMP)
+	$(PY) examples/execute.py
 
 clean:
 	rm -rf $(VENV) out

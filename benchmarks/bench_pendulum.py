@@ -5,8 +5,6 @@ runs the same episodes from the same initial states; each figure is the best of 
 timed runs (the least disturbed by other load on the machine).
 """
 
-from __future__ import annotations
-
 import argparse
 import json
 import tempfile
@@ -17,7 +15,7 @@ import torch
 
 from sdn_drake.diagrams.pendulum import PendulumClosedLoop, record_demonstrations
 from sdn_drake.models.io import save_model
-from sdn_drake.models.training import BaselineConfig, SdnConfig, train_fc, train_sdn
+from sdn_drake.models.training import BaselineConfig, SdnConfig, train_baseline, train_sdn
 from sdn_drake.pendulum import GYM_PENDULUM
 from sdn_drake.systems import PendulumEnergyTeacher, PolicyController, SdnController
 
@@ -41,16 +39,16 @@ def main(argv=None):
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     family = GYM_PENDULUM.law_family()
-    states, actions, *_ = record_demonstrations(PendulumEnergyTeacher(action_noise=0.05),
-                                                10_000, seed=0, episode_steps=40)
+    demos = record_demonstrations(PendulumEnergyTeacher(action_noise=0.05), 10_000, seed=0,
+                                  episode_steps=40)
     start = time.perf_counter()
-    sdn, _ = train_sdn(states, actions, family, SdnConfig(), seed=0)
+    sdn, _ = train_sdn(demos, family, config=SdnConfig(), seed=0)
     sdn_training_s = time.perf_counter() - start
-    fc, _ = train_fc(states, actions, family, BaselineConfig(), seed=0)
+    fc, _ = train_baseline("regressor", demos, family, config=BaselineConfig(), seed=0)
     initial = GYM_PENDULUM.sample_initial_states(args.episodes, seed=1)
     with tempfile.TemporaryDirectory() as tmp:
-        save_model(sdn, Path(tmp) / "sdn.npz", family)
-        save_model(fc, Path(tmp) / "fc.npz", family)
+        save_model(sdn, Path(tmp) / "sdn.npz")
+        save_model(fc, Path(tmp) / "fc.npz")
         rates = {"teacher": episodes_per_second(PendulumEnergyTeacher(), initial, args.repeats),
                  "sdn": episodes_per_second(SdnController(Path(tmp) / "sdn.npz"), initial,
                                             args.repeats),

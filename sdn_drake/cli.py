@@ -1,86 +1,145 @@
-"""The ``sdn-drake`` command line."""
+"""sdn-drake: identify hybrid PID controllers from demonstrations, and run them in Drake.
 
-from __future__ import annotations
+Each pipeline command writes one output folder (replaced atomically, never a folder you made)
+and takes its settings from ``--config FILE.yaml`` (``--print-config`` prints the defaults as
+such a file) with ``--seed``/``--seeds``/``--workers``/``--quick`` on top.
+"""
 
 import argparse
+import logging
+import signal
 import sys
 from pathlib import Path
 
+from sdn_drake import __version__
+from sdn_drake.checkpoint import CheckpointError
+from sdn_drake.config import ConfigError, dump_config, load_config
+from sdn_drake.demonstrations import DemonstrationError
+from sdn_drake.files import OutputFolderError
+
+USER_ERRORS = (CheckpointError, ConfigError, DemonstrationError, OutputFolderError)
+
+
+class Interrupted(BaseException):
+    """Raised in the main process by SIGINT, SIGTERM or SIGHUP, so that every stage unwinds
+    (workers terminated, partial output removed) and no ``except Exception`` swallows it."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
 
 def _positive_int(text: str) -> int:
-    value = int(text)
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
     return value
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="sdn-drake", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("pendulum", help="record, identify and evaluate the pendulum teacher")
-    p.add_argument("--out", type=Path, required=True, help="output folder (replaced atomically)")
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+    if not 0 <= value < 2 ** 31:
+        raise argparse.ArgumentTypeError(f"must be in [0, 2^31), got {value}")
+    return value
+
+
+def _pipeline_options(p: argparse.ArgumentParser, restarts: str):
+    p.add_argument("--out", type=Path, help="output folder: new, or one sdn-drake wrote "
+                   "(replaced atomically)")
+    p.add_argument("--config", type=Path, help="settings as YAML (see --print-config)")
+    p.add_argument("--print-config", action="store_true",
+                   help="print the settings (defaults, --config and the options below) as YAML "
+                   "and exit")
     p.add_argument("--seeds", type=_positive_int, default=None,
-                   help="number of SDN restarts (default 10; 2 with --quick)")
-    p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
+                   help=f"number of SDN restarts ({restarts})")
+    p.add_argument("--seed", type=_seed, default=None, help="base seed (default 0)")
     p.add_argument("--workers", type=_positive_int, default=None,
-                   help="parallel processes (default: min(2, cores))")
-    p.add_argument("--quick", action="store_true", help="small settings for CI and tests")
+                   help="parallel worker processes (default: min(2, cores))")
+    p.add_argument("--quick", action="store_true",
+                   help="small settings for CI and tests (a smoke test, not an identification)")
+    p.add_argument("--force", action="store_true",
+                   help="replace --out even if it is a non-empty folder sdn-drake did not create")
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
-    i = sub.add_parser("inspection", help="identify the inspection tour's goals from images")
-    i.add_argument("--out", type=Path, required=True, help="output folder (replaced atomically)")
-    i.add_argument("--seeds", type=_positive_int, default=None,
-                   help="number of SDN restarts (default 10; 1 with --quick)")
-    i.add_argument("--seed", type=int, default=0)
-    i.add_argument("--workers", type=_positive_int, default=None)
-    i.add_argument("--quick", action="store_true", help="small settings for CI and tests")
-    i.add_argument("--no-progress", action="store_true")
-    w = sub.add_parser("sweep", help="ablation sweeps (resumable)")
-    w.add_argument("task", choices=["inspection"])
-    w.add_argument("--out", type=Path, required=True, help="sweep folder (reused to resume)")
-    w.add_argument("--repeats", type=_positive_int, default=10)
-    w.add_argument("--workers", type=_positive_int, default=None)
-    w.add_argument("--epochs", type=_positive_int, default=60)
-    w.add_argument("--no-progress", action="store_true")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="sdn-drake", description=__doc__.split("\n")[0])
+    parser.add_argument("--version", action="version", version=f"sdn-drake {__version__}")
+    parser.add_argument("-v", "--verbose", action="count", default=0,
+                        help="more log output (-v: info, -vv: debug; Drake's log too)")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _pipeline_options(sub.add_parser(
+        "pendulum", help="record, identify and evaluate the pendulum teacher (make demo)"),
+        "default 10; 2 with --quick")
+    _pipeline_options(sub.add_parser(
+        "inspection", help="identify the inspection tour's goals from camera images"),
+        "default 10; 1 with --quick")
+    w = sub.add_parser("sweep", help="the ablation of the paper's Figure 3 (resumable)")
+    w.add_argument("task", choices=["inspection"], help="the task to sweep")
+    w.add_argument("--out", type=Path, required=True,
+                   help="sweep folder (reused to resume after a stop)")
+    w.add_argument("--repeats", type=_positive_int, default=10, help="runs per setting")
+    w.add_argument("--workers", type=_positive_int, default=None,
+                   help="parallel worker processes (default: min(2, cores))")
+    w.add_argument("--epochs", type=_positive_int, default=60, help="epochs per run")
+    w.add_argument("--no-progress", action="store_true", help="hide progress bars")
     a = sub.add_parser("analyse", help="per-mode stability analysis of a pendulum SDN checkpoint")
-    a.add_argument("checkpoint", type=Path)
-    a.add_argument("--out", type=Path, required=True, help="output folder (replaced atomically)")
-    a.add_argument("--swing-up-episodes", type=_positive_int, default=100)
-    a.add_argument("--seed", type=int, default=0)
+    a.add_argument("checkpoint", type=Path, help="an SDN checkpoint (.npz) of the pendulum family")
+    a.add_argument("--out", type=Path, required=True,
+                   help="output folder (new, or one sdn-drake wrote; replaced atomically)")
+    a.add_argument("--swing-up-episodes", type=_positive_int, default=100,
+                   help="SDN swing-ups simulated for the composition check")
+    a.add_argument("--seed", type=_seed, default=0, help="seed of the swing-up start states")
+    a.add_argument("--force", action="store_true",
+                   help="replace --out even if it is a non-empty folder sdn-drake did not create")
+    a.add_argument("--no-progress", action="store_true", help="hide progress bars")
     return parser
 
 
 def _pipeline_config(config_class, args):
-    """A pipeline config from the shared options: --seed, --seeds, --workers, --quick."""
-    overrides = {"seed": args.seed}
-    if args.seeds is not None:
-        overrides["num_seeds"] = args.seeds
-    if args.workers is not None:
-        overrides["workers"] = args.workers
-    return config_class.quick(**overrides) if args.quick else config_class(**overrides)
+    """The config from --config (or the defaults, or --quick's), then the shared options."""
+    config = load_config(config_class, args.config) if args.config else (
+        config_class.quick() if args.quick else config_class())
+    for option, name in (("seed", "seed"), ("seeds", "num_seeds"), ("workers", "workers")):
+        if getattr(args, option) is not None:
+            setattr(config, name, getattr(args, option))
+    config.validate()
+    return config
 
 
-def main(argv=None) -> int:
-    import signal
+def _configure_logging(verbosity: int):
+    level = (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbosity, 2)]
+    logging.basicConfig(level=level, format="%(levelname)s:%(name)s:%(message)s")
+    logging.getLogger("drake").setLevel(level)      # pydrake routes Drake's log here
 
-    # A terminated run unwinds like an interrupted one, so that no partial output is left.
-    signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))
-    args = build_parser().parse_args(argv)
-    if args.command == "pendulum":
-        from sdn_drake.tasks.pendulum import PendulumPipelineConfig, run_pendulum_pipeline
 
-        config = _pipeline_config(PendulumPipelineConfig, args)
-        metrics = run_pendulum_pipeline(args.out, config, progress=not args.no_progress)
-        c = metrics["controllers"]
-        print("mean per-step reward: " + ", ".join(f"{k} {v['mean_reward']:.3f}"
-                                                  for k, v in c.items()))
-        print(f"report: {args.out / 'report.md'}")
-    elif args.command == "inspection":
-        from sdn_drake.tasks.inspection import InspectionPipelineConfig, run_inspection_pipeline
-
-        config = _pipeline_config(InspectionPipelineConfig, args)
-        metrics = run_inspection_pipeline(args.out, config, progress=not args.no_progress)
-        print("goal RMSE (deg): " + ", ".join(f"{k} {v:.3f}"
-                                             for k, v in metrics["rmse_deg"].items()))
+def _run(args) -> int:
+    if args.command in ("pendulum", "inspection"):
+        if args.command == "pendulum":
+            from sdn_drake.tasks.pendulum import PendulumPipelineConfig as Config
+            from sdn_drake.tasks.pendulum import run_pendulum_pipeline as run
+        else:
+            from sdn_drake.tasks.inspection import InspectionPipelineConfig as Config
+            from sdn_drake.tasks.inspection import run_inspection_pipeline as run
+        config = _pipeline_config(Config, args)
+        if args.print_config:
+            print(dump_config(config), end="")
+            return 0
+        if args.out is None:
+            raise OutputFolderError("--out is required (the output folder)")
+        result = run(args.out, config, progress=not args.no_progress, force=args.force)
+        if args.command == "pendulum":
+            print("mean per-step reward: " + ", ".join(
+                f"{k} {v.mean_reward:.3f}" for k, v in result.controllers.items()))
+        else:
+            print("goal RMSE (deg): " + ", ".join(f"{k} {v:.3f}"
+                                                 for k, v in result.rmse_deg.items()))
         print(f"report: {args.out / 'report.md'}")
     elif args.command == "sweep":
         from sdn_drake.tasks.sweep import run_inspection_sweep
@@ -89,18 +148,41 @@ def main(argv=None) -> int:
                              progress=not args.no_progress)
         print(f"summary: {args.out / 'sweep.md'}")
     elif args.command == "analyse":
-        from sdn_drake.analysis.report import analyse_to_folder
-        from sdn_drake.checkpoint import CheckpointError
+        from sdn_drake.tasks.stability import analyse_to_folder
 
-        try:
-            analyse_to_folder(args.checkpoint, args.out,
-                              swing_up_episodes=args.swing_up_episodes, seed=args.seed,
-                              progress=True)
-        except CheckpointError as err:
-            print(f"sdn-drake analyse: {err}", file=sys.stderr)
-            return 2
+        analyse_to_folder(args.checkpoint, args.out, force=args.force,
+                          swing_up_episodes=args.swing_up_episodes, seed=args.seed,
+                          progress=not args.no_progress)
         print(f"report: {args.out / 'stability.md'}")
     return 0
+
+
+def main(argv=None) -> int:
+    def stop(signum, _frame):
+        # A second signal while unwinding is ignored: the clean-up in progress finishes.
+        for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+            signal.signal(s, signal.SIG_IGN)
+        raise Interrupted(signum)
+
+    for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(s, stop)
+    args = build_parser().parse_args(argv)
+    _configure_logging(args.verbose)
+    from sdn_drake.tasks.sweep import SweepError
+
+    try:
+        return _run(args)
+    except (*USER_ERRORS, SweepError) as err:
+        print(f"sdn-drake {args.command}: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:
+        print(f"sdn-drake {args.command}: {err.filename or ''}: {err.strerror or err}",
+              file=sys.stderr)
+        return 2
+    except Interrupted as err:
+        print(f"sdn-drake {args.command}: stopped by {err}; the previous output is unchanged",
+              file=sys.stderr)
+        return 128 + err.signum
 
 
 if __name__ == "__main__":

@@ -21,9 +21,7 @@ This module holds the numpy evaluation (used by the Drake systems and the analys
 evaluation (used by training); tests keep them equal.
 """
 
-from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Mapping
@@ -41,47 +39,67 @@ def wrap_angle(angle):
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@dataclass(frozen=True)
+@dataclass
 class PidLawFamily:
     """Which PID parameters are learned per mode and the fixed values of the others.
 
+    A typed config (see :mod:`sdn_drake.config`): it reads from and writes to YAML, and
+    :meth:`validate` runs on construction and after every load.
+
     Attributes:
         num_joints: n, the number of positions (= velocities = actions).
-        learned: names from :data:`PARAMETER_NAMES` learned per mode.
-        fixed: values (length n) of the parameters that are not learned; missing ones are 0
-            (``log_noise`` missing means log(0.1)).
+        learned: names from :data:`PARAMETER_NAMES` learned per mode (kept in that order).
+        fixed: values (length n, or one value for every joint) of the parameters that are not
+            learned; missing ones are 0 (``log_noise`` missing means log(0.1)).
         wrap_error: wrap the position error to [-pi, pi) (continuous revolute joints).
         action_limit: symmetric actuator limit (N·m), or None for no saturation.
         integral_window: L, the number of past samples in the integral term (0: no integral).
         dt: sample period of the law (s), used by the integral term.
     """
 
-    num_joints: int
-    learned: tuple[str, ...]
-    fixed: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
+    num_joints: int = 1
+    learned: list[str] = field(default_factory=lambda: ["kp", "kd", "log_noise"])
+    fixed: dict[str, list[float]] = field(default_factory=dict)
     wrap_error: bool = False
     action_limit: float | None = None
     integral_window: int = 0
     dt: float = 0.05
 
     def __post_init__(self):
-        if self.num_joints < 1:
-            raise ValueError(f"PidLawFamily.num_joints must be >= 1, got {self.num_joints}")
+        self.validate()
+
+    def validate(self):
+        """Checks the fields and puts them in canonical form; ValueError naming the field."""
+        if isinstance(self.num_joints, bool) or not isinstance(self.num_joints, int) \
+                or self.num_joints < 1:
+            raise ValueError(f"PidLawFamily.num_joints must be an integer >= 1, got "
+                             f"{self.num_joints!r}")
+        if isinstance(self.learned, str) or not all(isinstance(n, str) for n in self.learned):
+            raise ValueError(f"PidLawFamily.learned must be a list of names, got "
+                             f"{self.learned!r}")
         unknown = set(self.learned) - set(PARAMETER_NAMES)
         if unknown:
             raise ValueError(f"PidLawFamily.learned has unknown names {sorted(unknown)}; "
                              f"expected a subset of {PARAMETER_NAMES}")
-        object.__setattr__(self, "learned",
-                           tuple(n for n in PARAMETER_NAMES if n in self.learned))
+        self.learned = [n for n in PARAMETER_NAMES if n in self.learned]
+        if not isinstance(self.fixed, Mapping):
+            raise ValueError(f"PidLawFamily.fixed must map names to values, got "
+                             f"{type(self.fixed).__name__}")
         fixed = {}
         for name, value in dict(self.fixed).items():
             if name not in PARAMETER_NAMES:
                 raise ValueError(f"PidLawFamily.fixed has unknown name {name!r}")
             if name in self.learned:
                 raise ValueError(f"PidLawFamily: {name!r} is both learned and fixed")
-            value = tuple(float(x) for x in np.broadcast_to(value, (self.num_joints,)))
-            fixed[name] = value
-        object.__setattr__(self, "fixed", fixed)
+            try:
+                value = np.broadcast_to(np.asarray(value, dtype=float), (self.num_joints,))
+            except (TypeError, ValueError) as err:
+                raise ValueError(f"PidLawFamily.fixed[{name!r}] must be {self.num_joints} "
+                                 f"numbers, got {value!r}") from err
+            if not np.all(np.isfinite(value)):
+                raise ValueError(f"PidLawFamily.fixed[{name!r}] must be finite, got {value!r}")
+            fixed[name] = [float(x) for x in value]
+        self.fixed = fixed
         if self.action_limit is not None and not self.action_limit > 0:
             raise ValueError(f"PidLawFamily.action_limit must be > 0, got {self.action_limit}")
         if self.integral_window < 0:
@@ -127,19 +145,6 @@ class PidLawFamily:
         """Inverse of :meth:`unpack` for the learned names."""
         return np.concatenate([np.asarray(params[name], dtype=float).reshape(-1)
                                for name in self.learned]) if self.learned else np.zeros(0)
-
-    def to_json(self) -> dict:
-        d = dataclasses.asdict(self)
-        d["learned"] = list(self.learned)
-        d["fixed"] = {k: list(v) for k, v in self.fixed.items()}
-        return d
-
-    @classmethod
-    def from_json(cls, d: Mapping) -> "PidLawFamily":
-        d = dict(d)
-        d["learned"] = tuple(d["learned"])
-        d["fixed"] = {k: tuple(v) for k, v in d.get("fixed", {}).items()}
-        return cls(**d)
 
     # ------------------------------------------------------------------ numpy evaluation
     def action_mean(self, params: Mapping[str, np.ndarray], q, v, history_sum=None,

@@ -7,8 +7,6 @@ the angle from upright; ``upright_error`` converts. Drake's ``PendulumPlant`` is
 ``theta_ddot = -15 sin(theta) + 3 u`` (i.e. ``15 sin(theta_up) + 3 u``).
 """
 
-from __future__ import annotations
-
 import math
 from dataclasses import dataclass
 
@@ -93,3 +91,14 @@ GYM_PENDULUM = PendulumSpec()
 def upright_error(theta) -> np.ndarray:
     """Angle from upright, wrapped to [-pi, pi) (gymnasium's theta), from Drake's angle."""
     return wrap_angle(np.asarray(theta, dtype=float) - math.pi)
+
+
+def state_grid(resolution: int = 201, max_speed: float = 8.0):
+    """A grid over the (theta, theta_dot) plane: (theta_up axis (R,), theta_dot axis (R,),
+    Drake states (R*R, 2)); theta_up in [-pi, pi] rad, theta_dot in [-max_speed, max_speed]
+    rad/s."""
+    theta_up = np.linspace(-math.pi, math.pi, resolution)
+    theta_dot = np.linspace(-max_speed, max_speed, resolution)
+    tu, td = np.meshgrid(theta_up, theta_dot)
+    states = np.stack([tu.ravel() + math.pi, td.ravel()], axis=1)
+    return theta_up, theta_dot, states

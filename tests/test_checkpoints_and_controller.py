@@ -7,11 +7,13 @@ import torch
 
 import sdn_drake
 from sdn_drake.checkpoint import CheckpointError, read_checkpoint, write_checkpoint
+from sdn_drake.demonstrations import Demonstrations
+from sdn_drake.laws import PidLawFamily, history_sums
 from sdn_drake.diagrams import PendulumClosedLoop
-from sdn_drake.models.io import load_model, save_model
-from sdn_drake.models.training import BaselineConfig, SdnConfig, train_fc, train_mdn, train_sdn
+from sdn_drake.models.io import describe, load_model, save_model
+from sdn_drake.models.training import BaselineConfig, SdnConfig, train_baseline, train_sdn
 from sdn_drake.pendulum import GYM_PENDULUM
-from sdn_drake.systems import PolicyController, SdnController
+from sdn_drake.systems import FixedLawController, PolicyController, SdnController
 
 
 @pytest.fixture(scope="module")
@@ -20,14 +22,15 @@ def small_models(tmp_path_factory):
     states = np.stack([rng.uniform(-math.pi, math.pi, 400), rng.uniform(-6, 6, 400)], 1)
     actions = np.clip(-2.0 * np.sin(states[:, :1]) + 0.3 * states[:, 1:], -2, 2)
     family = GYM_PENDULUM.law_family()
+    demos = Demonstrations.from_arrays(states, actions, family.dt)
     folder = tmp_path_factory.mktemp("ckpt")
     paths = {}
-    sdn, _ = train_sdn(states, actions, family, SdnConfig(epochs=3), seed=0)
-    fc, _ = train_fc(states, actions, family, BaselineConfig(epochs=3), seed=0)
-    mdn, _ = train_mdn(states, actions, family, BaselineConfig(epochs=3), seed=0)
+    sdn, _ = train_sdn(demos, family, config=SdnConfig(epochs=3), seed=0)
+    fc, _ = train_baseline("regressor", demos, family, config=BaselineConfig(epochs=3), seed=0)
+    mdn, _ = train_baseline("mdn", demos, family, config=BaselineConfig(epochs=3), seed=0)
     for name, model in (("sdn", sdn), ("fc", fc), ("mdn", mdn)):
         paths[name] = folder / f"{name}.npz"
-        save_model(model, paths[name], family, {"seed": 0})
+        save_model(model, paths[name], {"seed": 0})
     return states, {"sdn": sdn, "fc": fc, "mdn": mdn}, paths
 
 
@@ -53,7 +56,7 @@ def test_round_trip_gives_identical_actions(small_models, kind):
     np.testing.assert_allclose(sdn_drake.load(paths[kind]).action(states), expected,
                                rtol=1e-12, atol=1e-12)
     reloaded, config = load_model(paths[kind])
-    assert config["kind"] == kind
+    assert config["model"] == {"sdn": "sdn", "fc": "regressor", "mdn": "mdn"}[kind]
     np.testing.assert_array_equal(_torch_action(kind, reloaded, states), expected)
 
 
@@ -90,10 +93,13 @@ def test_policy_controller_runs_baselines(small_models):
 def test_wrong_shaped_state_is_rejected(small_models):
     _, _, paths = small_models
     policy = sdn_drake.load(paths["sdn"])
-    with pytest.raises(ValueError, match="state must have 2 entries"):
+    with pytest.raises(ValueError, match="with 2 entries"):
         policy.act([0.1, 0.2, 0.3])
     with pytest.raises(ValueError, match="NaN"):
         policy.act([float("nan"), 0.0])
+    for bad in (-1, 3, True, 1.0):
+        with pytest.raises(ValueError, match="mode must be an integer"):
+            policy.parameters(bad)
 
 
 def test_missing_and_corrupt_checkpoints_raise_clear_errors(small_models, tmp_path):
@@ -111,23 +117,46 @@ def test_missing_and_corrupt_checkpoints_raise_clear_errors(small_models, tmp_pa
 
 
 def test_mismatched_checkpoint_raises_clear_error(small_models, tmp_path):
-    _, _, paths = small_models
-    config, arrays = read_checkpoint(paths["sdn"])
-    config["num_modes"] = 5
+    _, models, paths = small_models
+    description, _, arrays = read_checkpoint(paths["sdn"])
+    description.num_modes = 5
     bad = tmp_path / "bad.npz"
-    write_checkpoint(bad, config, arrays)
-    with pytest.raises(CheckpointError, match="mode table"):
-        sdn_drake.load(bad)
-    with pytest.raises(CheckpointError, match="do not fit"):
-        load_model(bad)
+    write_checkpoint(bad, description, arrays)
+    for loader in (sdn_drake.load, load_model):
+        with pytest.raises(CheckpointError, match="has shape .* the config implies"):
+            loader(bad)
     arrays = dict(arrays)
     arrays["mode_parameters.weight"] = np.full_like(arrays["mode_parameters.weight"], np.nan)
-    config["num_modes"] = 3
-    write_checkpoint(bad, config, arrays)
+    write_checkpoint(bad, describe(models["sdn"]), arrays)
     with pytest.raises(CheckpointError, match="NaN"):
         sdn_drake.load(bad)
     with pytest.raises(CheckpointError, match="needs an sdn"):
         SdnController(paths["fc"])
+
+
+def test_expected_array_shapes_match_every_torch_model(small_models):
+    """The shapes a checkpoint is checked against are exactly the torch models' state_dicts."""
+    _, models, _ = small_models
+    for model in models.values():
+        assert describe(model).array_shapes() == {k: tuple(v.shape)
+                                                  for k, v in model.state_dict().items()}
+
+
+def test_old_checkpoint_format_is_named(tmp_path):
+    old = tmp_path / "old.npz"
+    np.savez(old, format=np.array("sdn-drake-checkpoint-v1"), config=np.array("{}"))
+    with pytest.raises(CheckpointError, match="sdn-drake-checkpoint-v1 is not read"):
+        sdn_drake.load(old)
+
+
+def test_nan_state_stops_the_simulation_naming_the_port(small_models):
+    _, _, paths = small_models
+    for controller in (SdnController(paths["sdn"]), PolicyController(paths["fc"]),
+                       FixedLawController(GYM_PENDULUM.law_family(), [-10.0, -2.0, -3.0], 0.05)):
+        context = controller.CreateDefaultContext()
+        controller.GetInputPort("state").FixValue(context, [float("nan"), 0.0])
+        with pytest.raises(ValueError, match="'state'.*NaN"):
+            controller.EvalUniquePeriodicDiscreteUpdate(context)
 
 
 def test_checkpoint_loading_never_unpickles(small_models, tmp_path):
@@ -135,27 +164,21 @@ def test_checkpoint_loading_never_unpickles(small_models, tmp_path):
     with zipfile.ZipFile(paths["sdn"]) as z:
         assert all(name.endswith(".npy") for name in z.namelist())
     pickled = tmp_path / "pickled.npz"
-    np.savez(pickled, format=np.array("sdn-drake-checkpoint-v1"),
+    np.savez(pickled, format=np.array("sdn-drake-checkpoint-v2"),
              config=np.array([{"kind": "sdn"}], dtype=object))
-    with pytest.raises(CheckpointError):
+    with pytest.raises(CheckpointError, match="Python objects") as err:
         sdn_drake.load(pickled)
+    assert "allow_pickle" not in str(err.value)
 
 
 def test_integral_history_is_drake_state_and_matches_the_law():
     """A family with an integral term keeps its last L positions as discrete state; the actions
     in closed loop equal the law evaluated on the logged history."""
-    from sdn_drake.laws import PidLawFamily, history_sums
-    from sdn_drake.systems import SampledLawController
-
     family = PidLawFamily(num_joints=1, learned=("kp", "kd", "ki"),
                           fixed={"reference": (math.pi,)}, wrap_error=True, action_limit=2.0,
                           integral_window=3, dt=GYM_PENDULUM.control_period)
 
-    class OneLaw(SampledLawController):
-        def select_mode(self, context, state):
-            return 0
-
-    controller = OneLaw(family, [[-10.0, -2.0, -1.5]], family.dt)
+    controller = FixedLawController(family, [-10.0, -2.0, -1.5], family.dt)
     assert controller.num_discrete_state_groups() == 4          # action, mode, params, history
     r = PendulumClosedLoop(controller).rollout([math.pi + 0.3, 0.0], steps=40)
     total, count = history_sums(r.states[:, :1], np.zeros(len(r.states), int), 3)

@@ -7,28 +7,41 @@ from sdn_drake.systems import PendulumEnergyTeacher
 
 
 def _demos():
-    states, actions, modes, times, episodes = record_demonstrations(
-        PendulumEnergyTeacher(action_noise=0.05), 120, seed=3, episode_steps=40)
-    return Demonstrations(states, actions, modes, times, episodes, metadata={"seed": 3})
+    return record_demonstrations(PendulumEnergyTeacher(action_noise=0.05), 120, seed=3,
+                                 episode_steps=40, metadata={"seed": 3})
 
 
 def test_recording_is_reproducible_and_round_trips(tmp_path):
     a, b = _demos(), _demos()
     np.testing.assert_array_equal(a.states, b.states)
     np.testing.assert_array_equal(a.actions, b.actions)
-    assert len(a) == 120 and a.episode.max() == 2
+    assert len(a) == 120 and a.episode.max() == 2 and a.num_episodes == 3
+    np.testing.assert_allclose(a.time[:3], [0.0, 0.05, 0.1])
     path = tmp_path / "d.npz"
     a.save(path)
     c = Demonstrations.load(path)
     np.testing.assert_array_equal(c.states, a.states)
     np.testing.assert_array_equal(c.teacher_mode, a.teacher_mode)
-    assert c.metadata == {"seed": 3}
+    assert c.images is None and c.metadata == {"seed": 3}
+
+
+def test_images_round_trip_and_select(tmp_path):
+    rng = np.random.default_rng(0)
+    images = rng.integers(0, 255, (6, 4, 4, 3), dtype=np.uint8)
+    d = Demonstrations.from_arrays(rng.normal(size=(6, 2)), rng.normal(size=6), 0.1,
+                                   episode=[0, 0, 0, 1, 1, 1], images=images)
+    np.testing.assert_allclose(d.time, [0, 0.1, 0.2, 0, 0.1, 0.2])
+    d.save(tmp_path / "i.npz")
+    e = Demonstrations.load(tmp_path / "i.npz")
+    np.testing.assert_array_equal(e.images, images)
+    second = e.select(slice(3, None))
+    assert len(second) == 3 and second.images.shape == (3, 4, 4, 3)
 
 
 def test_noise_makes_actions_differ_from_the_noise_free_law():
     d = _demos()
     quiet = record_demonstrations(PendulumEnergyTeacher(), 40, seed=3, episode_steps=40)
-    assert not np.allclose(d.actions[:40, 0], quiet[1])
+    assert not np.allclose(d.actions[:40, 0], quiet.actions[:, 0])
 
 
 def test_nan_and_corrupt_files_are_rejected(tmp_path):
@@ -36,7 +49,7 @@ def test_nan_and_corrupt_files_are_rejected(tmp_path):
     states = d.states.copy()
     states[7, 1] = np.nan
     with pytest.raises(DemonstrationError, match="row 7"):
-        Demonstrations(states, d.actions, d.teacher_mode, d.time, d.episode)
+        Demonstrations(states, d.actions, d.time, d.episode)
     path = tmp_path / "d.npz"
     d.save(path)
     path.write_bytes(path.read_bytes()[:100])

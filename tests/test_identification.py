@@ -1,28 +1,80 @@
-"""A tiny training run must identify a synthetic switched law (no Drake involved)."""
+"""Tiny training runs must identify synthetic switched laws (no Drake involved), with every
+option of the SDN's training."""
 
 import numpy as np
-import torch
+import pytest
 
+from sdn_drake.demonstrations import Demonstrations
+from sdn_drake.features import StateEncoderSpec
 from sdn_drake.evaluation import best_mode_matching, gain_relative_errors, mode_agreement
 from sdn_drake.laws import PidLawFamily
-from sdn_drake.models.training import SdnConfig, train_sdn
+from sdn_drake.models.initialisation import applicable_strategy
+from sdn_drake.models.training import SdnConfig, TrainingData, predict_modes, train_sdn
+
+GAIN_FAMILY = PidLawFamily(num_joints=1, learned=("kp", "kd", "log_noise"), action_limit=None)
 
 
-def test_tiny_sdn_identifies_two_mode_switched_law():
-    rng = np.random.default_rng(1)
-    family = PidLawFamily(num_joints=1, learned=("kp", "kd", "log_noise"), action_limit=None)
-    q = rng.uniform(-1, 1, 1500)
-    v = rng.uniform(-1, 1, 1500)
+def _two_gain_laws(seed=1, count=1500):
+    rng = np.random.default_rng(seed)
+    q, v = rng.uniform(-1, 1, count), rng.uniform(-1, 1, count)
     true_mode = (q > 0).astype(int)                     # switching surface q = 0
     table = np.array([[-3.0, -1.0, np.log(0.02)], [2.0, 0.5, np.log(0.02)]])
     gains = table[true_mode]
     actions = gains[:, 0] * q + gains[:, 1] * v + 0.02 * rng.normal(size=q.shape)
-    states = np.stack([q, v], 1)
-    model, _ = train_sdn(states, actions[:, None], family,
-                         SdnConfig(num_modes=2, epochs=150, batch_size=128), seed=0)
-    with torch.no_grad():
-        predicted = model.encoder(model.features(torch.as_tensor(states))).argmax(-1).numpy()
-    assert mode_agreement(predicted, true_mode, 2, 2) > 0.97
+    return Demonstrations.from_arrays(np.stack([q, v], 1), actions, 0.05), true_mode, table
+
+
+def _identified(model, demos, true_mode, table, family=GAIN_FAMILY):
+    predicted = predict_modes(model, TrainingData(demos, family, StateEncoderSpec())).numpy()
     matching = best_mode_matching(predicted, true_mode, 2, 2)
     errors = gain_relative_errors(family, model.mode_table().numpy(), table, matching)
-    assert max(errors.values()) < 0.05
+    return mode_agreement(predicted, true_mode, 2, 2), max(errors.values())
+
+
+@pytest.mark.parametrize("options", [{}, {"hard_switch": True}, {"relaxation": "parameters"}])
+def test_tiny_sdn_identifies_two_mode_switched_law(options):
+    demos, true_mode, table = _two_gain_laws()
+    model, history = train_sdn(demos, GAIN_FAMILY, config=SdnConfig(
+        num_modes=2, epochs=150, batch_size=128, **options), seed=0)
+    agreement, gain_error = _identified(model, demos, true_mode, table)
+    assert agreement > 0.97 and gain_error < 0.05
+    assert len(history["nll"]) == 150 and np.isfinite(history["final_nll"])
+
+
+def test_random_initialisation_is_honoured_and_still_trains():
+    demos, true_mode, table = _two_gain_laws()
+    config = SdnConfig(num_modes=2, epochs=1, batch_size=128, learning_rate=1e-12,
+                       init="random", init_gain_std=0.5)
+    model, _ = train_sdn(demos, GAIN_FAMILY, config=config, seed=0)
+    gains = model.mode_table().numpy()[:, :2]
+    assert np.all(np.abs(gains) < 3.0)            # N(0, 0.5^2) draws, not a local fit
+    local, _ = train_sdn(demos, GAIN_FAMILY, config=SdnConfig(
+        num_modes=2, epochs=1, batch_size=128, learning_rate=1e-12), seed=0)
+    np.testing.assert_allclose(np.sort(local.mode_table().numpy()[:, 0]), [-3.0, 2.0], atol=0.1)
+
+
+def test_state_sdn_learns_references_with_fixed_gains():
+    """The implied-goal initialisation works for a state encoder too (a tour of two goals)."""
+    rng = np.random.default_rng(2)
+    family = PidLawFamily(num_joints=1, learned=("reference",),
+                          fixed={"kp": (-4.0,), "kd": (-1.0,), "log_noise": (np.log(0.05),)})
+    goals = np.array([-0.8, 0.9])
+    q, v = rng.uniform(-1.5, 1.5, 2000), rng.uniform(-1, 1, 2000)
+    true_mode = (v > 0).astype(int)                     # the goal depends on the direction
+    actions = -4.0 * (q - goals[true_mode]) - v + 0.05 * rng.normal(size=q.shape)
+    demos = Demonstrations.from_arrays(np.stack([q, v], 1), actions, 0.05)
+    assert applicable_strategy(family, "auto") == "implied_goals"
+    model, _ = train_sdn(demos, family, config=SdnConfig(num_modes=2, epochs=60,
+                                                         batch_size=128), seed=0)
+    np.testing.assert_allclose(np.sort(model.mode_table().numpy()[:, 0]), goals, atol=0.02)
+    predicted = predict_modes(model, TrainingData(demos, family, StateEncoderSpec())).numpy()
+    assert mode_agreement(predicted, true_mode, 2, 2) > 0.97
+
+
+def test_initialisation_strategy_must_fit_the_family():
+    with pytest.raises(ValueError, match="local_fit"):
+        applicable_strategy(PidLawFamily(learned=("reference",), fixed={"kp": (-1.0,)}),
+                            "local_fit")
+    with pytest.raises(ValueError, match="implied_goals"):
+        applicable_strategy(GAIN_FAMILY, "implied_goals")
+    assert applicable_strategy(GAIN_FAMILY, "auto") == "local_fit"

@@ -5,16 +5,20 @@ import numpy as np
 import pytest
 
 import sdn_drake
+from sdn_drake.checkpoint import CheckpointError
+from sdn_drake.demonstrations import DemonstrationError, Demonstrations
 from sdn_drake.diagrams.inspection import (DEFAULT_INSPECTION, ToolKinematics,
                                            build_inspection_diagram, inspection_goals,
                                            project_to_image, run_inspection)
-from sdn_drake.models.image_training import ImageTrainingConfig, train_image_model
+from sdn_drake.features import ImageEncoderSpec
 from sdn_drake.models.io import save_model
+from sdn_drake.models.networks import SwitchingDensityNetwork
+from sdn_drake.models.training import train_sdn
+from sdn_drake.systems import PolicyController
 from sdn_drake.systems.inspection_teacher import InspectionTeacher
 from sdn_drake.systems.learned import SdnController
-from sdn_drake.tasks.inspection import (InspectionDataError, goals_recovered,
-                                        goals_reached_in_order, load_inspection_data,
-                                        save_inspection_data)
+from sdn_drake.tasks.inspection import (goals_recovered, goals_reached_in_order,
+                                        inspection_sdn_config)
 
 SPEC = DEFAULT_INSPECTION
 TWO_GOALS = dataclasses.replace(SPEC, components=SPEC.components[:2])
@@ -65,42 +69,41 @@ def test_camera_sees_the_arm_where_it_is(two_goal_tour):
 
 def test_recording_follows_the_tour_and_round_trips(two_goal_tour, tmp_path):
     goals, rec = two_goal_tour
-    assert np.all(np.diff(rec.modes[np.r_[True, np.diff(rec.modes) != 0]]) != 0)
-    assert set(np.unique(rec.modes)) == {0, 1}
+    modes = rec.teacher_mode
+    assert np.all(np.diff(modes[np.r_[True, np.diff(modes) != 0]]) != 0)
+    assert set(np.unique(modes)) == {0, 1}
     path = tmp_path / "d.npz"
-    save_inspection_data(path, rec, {"family": TWO_GOALS.law_family().to_json(),
-                                     "goals": goals.tolist()})
-    data = load_inspection_data(path)
-    np.testing.assert_array_equal(data["images"], rec.images)
-    np.testing.assert_array_equal(data["actions"], rec.actions)
-    np.testing.assert_array_equal(data["modes"], rec.modes)
+    rec.save(path)
+    data = Demonstrations.load(path)
+    np.testing.assert_array_equal(data.images, rec.images)
+    np.testing.assert_array_equal(data.actions, rec.actions)
+    np.testing.assert_array_equal(data.teacher_mode, modes)
 
 
 def test_corrupt_or_bad_dataset_raises_clear_error(two_goal_tour, tmp_path):
     goals, rec = two_goal_tour
     path = tmp_path / "d.npz"
-    save_inspection_data(path, rec, {"goals": goals.tolist()})
+    rec.save(path)
     path.write_bytes(path.read_bytes()[:300])
-    with pytest.raises(InspectionDataError, match="corrupt"):
-        load_inspection_data(path)
-    with pytest.raises(InspectionDataError, match="no such"):
-        load_inspection_data(tmp_path / "missing.npz")
+    with pytest.raises(DemonstrationError, match="corrupt"):
+        Demonstrations.load(path)
     states = rec.states.copy()
     states[3, 2] = np.nan
-    save_inspection_data(path, dataclasses.replace(rec, states=states), {"goals": goals.tolist()})
-    with pytest.raises(InspectionDataError, match="NaN"):
-        load_inspection_data(path)
+    with pytest.raises(DemonstrationError, match="NaN"):
+        dataclasses.replace(rec, states=states)
+    with pytest.raises(DemonstrationError, match="uint8"):
+        dataclasses.replace(rec, images=rec.images.astype(float) / 255)
 
 
 @pytest.mark.slow
 def test_quick_training_recovers_two_goals_and_runs_in_drake(two_goal_tour, tmp_path):
     goals, rec = two_goal_tour
     family = TWO_GOALS.law_family()
-    model, _ = train_image_model("sdn", rec.images, rec.states, rec.actions, family,
-                                 ImageTrainingConfig(num_modes=2, epochs=15), seed=0)
+    model, _ = train_sdn(rec, family, ImageEncoderSpec(),
+                         inspection_sdn_config(num_modes=2, epochs=15), seed=0)
     assert goals_recovered(model.mode_table().numpy(), goals) == 2
     path = tmp_path / "sdn.npz"
-    save_model(model, path, family)
+    save_model(model, path)
     policy = sdn_drake.load(path)
     # the Drake controller and the plain-Python policy agree, frame by frame
     handles = build_inspection_diagram(SdnController(path), TWO_GOALS)
@@ -119,17 +122,17 @@ def test_goals_reached_in_order_counts_the_tour():
 
 def test_image_policy_rejects_wrong_image(tmp_path):
     family = TWO_GOALS.law_family()
-    from sdn_drake.models.image import ImageSwitchingDensityNetwork
-    save_model(ImageSwitchingDensityNetwork(family, 2), tmp_path / "m.npz", family)
+    save_model(SwitchingDensityNetwork(ImageEncoderSpec(), family, 2), tmp_path / "m.npz")
     policy = sdn_drake.load(tmp_path / "m.npz")
     with pytest.raises(ValueError, match="image must be"):
-        policy.goal(np.zeros((32, 32, 3), np.uint8))
+        policy.law_parameters(np.zeros((32, 32, 3), np.uint8))
+    for wrong in (np.zeros((64, 64, 3)), np.zeros((64, 64, 3), np.uint16)):   # float, uint16
+        with pytest.raises(ValueError, match="image must be uint8"):
+            policy.mode(wrong)
     with pytest.raises(ValueError, match="pass image"):
         policy.act(np.zeros(16))
     with pytest.raises(ValueError, match="image model"):
         policy.action(np.zeros(16))
-    from sdn_drake.checkpoint import CheckpointError
-    from sdn_drake.systems import PolicyController
     with pytest.raises(CheckpointError, match="image"):
         PolicyController(tmp_path / "m.npz")
     p = policy.switch_probabilities(np.zeros((3, 64, 64, 3), np.uint8))
@@ -139,8 +142,7 @@ def test_image_policy_rejects_wrong_image(tmp_path):
 def test_image_training_is_reproducible(two_goal_tour):
     _, rec = two_goal_tour
     family = TWO_GOALS.law_family()
-    config = ImageTrainingConfig(num_modes=2, epochs=2)
-    tables = [train_image_model("sdn", rec.images[:80], rec.states[:80], rec.actions[:80],
-                                family, config, seed=3)[0].mode_table().numpy()
-              for _ in range(2)]
+    config = inspection_sdn_config(num_modes=2, epochs=2)
+    tables = [train_sdn(rec.select(slice(0, 80)), family, ImageEncoderSpec(), config,
+                        seed=3)[0].mode_table().numpy() for _ in range(2)]
     np.testing.assert_array_equal(tables[0], tables[1])

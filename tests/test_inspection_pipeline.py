@@ -16,7 +16,7 @@ def quick_inspection_run(tmp_path_factory):
 
 @pytest.mark.slow
 def test_quick_inspection_pipeline_writes_its_report(quick_inspection_run):
-    out, metrics = quick_inspection_run
+    out, _ = quick_inspection_run
     for name in ("metrics.json", "report.md", "sdn.npz", "switching_sequence.png",
                  "goals_in_image.png", "rollouts_in_image.png", "inspection_demonstrations.npz"):
         assert (out / name).is_file(), name

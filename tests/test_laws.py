@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch
 
+from sdn_drake.config import config_from_dict, config_from_yaml, config_to_dict, dump_config
 from sdn_drake.laws import PidLawFamily, censored_normal_log_prob, history_sums, wrap_angle
 
 
@@ -37,7 +38,8 @@ def test_pack_unpack_round_trip_and_fixed_values():
     np.testing.assert_array_equal(params["kp"], [-3.0, -4.0])
     np.testing.assert_array_equal(params["kd"], [0.0, 0.0])
     np.testing.assert_array_equal(family.pack(params), packed)
-    assert PidLawFamily.from_json(family.to_json()) == family
+    assert config_from_yaml(PidLawFamily, dump_config(family), "test") == family
+    assert config_from_dict(PidLawFamily, config_to_dict(family), "test") == family
 
 
 def test_law_wraps_and_saturates():

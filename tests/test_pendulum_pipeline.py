@@ -1,4 +1,5 @@
 import json
+from importlib.metadata import version
 
 import pytest
 
@@ -7,7 +8,7 @@ from sdn_drake.tasks.pendulum import PendulumPipelineConfig, run_pendulum_pipeli
 
 
 def test_quick_pipeline_writes_its_report(quick_pendulum_run):
-    out, metrics = quick_pendulum_run
+    out, result = quick_pendulum_run
     for name in ("metrics.json", "report.md", "controller_response.png", "training_curves.png",
                  "mode_usage.png", "demonstrations.npz"):
         assert (out / name).is_file(), name
@@ -18,8 +19,10 @@ def test_quick_pipeline_writes_its_report(quick_pendulum_run):
     chosen = min(on_disk["sdn_seeds"], key=lambda r: r["training_nll"])
     assert chosen["chosen"] and chosen["seed"] == on_disk["chosen_seed"]
     policy = sdn_drake.load(out / on_disk["checkpoint"])
-    assert policy.kind == "sdn" and policy.num_modes == 3
-    assert "Table 1" in (out / "report.md").read_text()
+    assert policy.model == "sdn" and policy.num_modes == 3
+    report = (out / "report.md").read_text()
+    assert "Table 1" in report and "Quick settings" in report and "drake 1." in report
+    assert on_disk["provenance"]["drake"] == version("drake")
 
 
 @pytest.mark.slow
@@ -30,6 +33,7 @@ def test_same_seed_gives_identical_metrics(quick_pendulum_run, tmp_path):
     # Equal to 1e-9 relative. Two processes training the same restart were measured to differ
     # by up to ~1e-12 in the weights (torch CPU kernels; not MKL's reproducibility mode, not
     # Python's hash seed), and short closed loops carry that through; no reported digit shows it.
+    first, second = first.to_dict(), second.to_dict()
     for key in ("controllers", "learned_modes", "demonstrations", "sdn_seeds", "chosen_seed"):
         _assert_same(first[key], second[key], key)
 
@@ -58,7 +62,7 @@ def test_failed_run_leaves_previous_output_untouched(quick_pendulum_run, tmp_pat
     def explode(*args, **kwargs):
         raise RuntimeError("simulated failure")
 
-    monkeypatch.setattr(task, "_figures", explode)
+    monkeypatch.setattr(task, "figures_stage", explode)
     with pytest.raises(RuntimeError, match="simulated"):
         run_pendulum_pipeline(out, PendulumPipelineConfig.quick(workers=1, num_seeds=1),
                               progress=False)

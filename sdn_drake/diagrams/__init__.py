@@ -1,5 +1,8 @@
-"""Diagram builders: the pendulum and the inspection arm in closed loop, rollouts, recording."""
+"""Diagram builders: the pendulum and the inspection arm in closed loop, rollouts, recording,
+and single-law loops for the analysis."""
 
+from sdn_drake.diagrams.assets import load_arm, parser_for
+from sdn_drake.diagrams.fixed_mode import arm_goal_loop, pendulum_mode_loop
 from sdn_drake.diagrams.inspection import (DEFAULT_INSPECTION, InspectionSpec,
                                            build_inspection_diagram, inspection_goals,
                                            run_inspection)
@@ -8,4 +11,5 @@ from sdn_drake.diagrams.pendulum import (PendulumClosedLoop, Rollout, evaluate_c
 
 __all__ = ["PendulumClosedLoop", "Rollout", "evaluate_closed_loop", "record_demonstrations",
            "set_pendulum_parameters", "InspectionSpec", "DEFAULT_INSPECTION",
-           "build_inspection_diagram", "inspection_goals", "run_inspection"]
+           "build_inspection_diagram", "inspection_goals", "run_inspection", "load_arm",
+           "parser_for", "pendulum_mode_loop", "arm_goal_loop"]

@@ -8,31 +8,28 @@ as in the paper's section 4.2. The goals are found with Drake's ``InverseKinemat
 0.12 m above each component, pointing down.
 """
 
-from __future__ import annotations
-
 import functools
 import math
+import time
 from dataclasses import dataclass, field
-from importlib.resources import files
 
 import numpy as np
-from pydrake.geometry import (Box, ClippingRange, ColorRenderCamera, Cylinder, DepthRange,
-                              DepthRenderCamera, MakeRenderEngineVtk, RenderCameraCore,
-                              RenderEngineVtkParams, Sphere)
+from pydrake.common.schema import Transform
+from pydrake.geometry import Box, Cylinder, MakeRenderEngineVtk, RenderEngineVtkParams, Sphere
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.inverse_kinematics import InverseKinematics
-from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.solvers import Solve
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.sensors import CameraInfo, RgbdSensor
+from pydrake.systems.sensors import CameraConfig, CameraInfo, RgbdSensor
 from tqdm import tqdm
 
+from sdn_drake.demonstrations import Demonstrations
+from sdn_drake.diagrams.assets import load_arm
 from sdn_drake.laws import PidLawFamily
 
-ARM_SDF = files("sdn_drake.assets").joinpath("pr2_style_arm.sdf")
 JOINT_NAMES = ("torso_lift_joint", "r_shoulder_pan_joint", "r_shoulder_lift_joint",
                "r_upper_arm_roll_joint", "r_elbow_flex_joint", "r_forearm_roll_joint",
                "r_wrist_flex_joint", "r_wrist_roll_joint")
@@ -87,10 +84,11 @@ class InspectionSpec:
 
 DEFAULT_INSPECTION = InspectionSpec()
 
-
-def load_arm(plant: MultibodyPlant):
-    """Adds the PR2-style arm to ``plant`` (welded to the world) and returns its model."""
-    return Parser(plant).AddModels(str(ARM_SDF))[0]
+# The simulator's default Runge-Kutta 3 integrator, with error control tightened to this.
+# (Drake's ApplySimulatorConfig would start its integrator from another initial step, 0.01 s
+# instead of 1e-4 s; the demonstrations then move by ~1e-8, and the FC baseline's reward, which
+# is sensitive to them, from -0.802 to -0.828. The pipelines keep their numbers.)
+INSPECTION_ACCURACY = 1e-5
 
 
 @functools.lru_cache(maxsize=8)
@@ -132,8 +130,36 @@ def _camera_pose(spec: InspectionSpec) -> RigidTransform:
     return RigidTransform(RotationMatrix(np.column_stack([right, down, forward])), eye)
 
 
+def camera_config(spec: InspectionSpec) -> CameraConfig:
+    """The head camera as Drake's CameraConfig: colour only, VTK, posed at the spec's eye."""
+    return CameraConfig(width=spec.image_size, height=spec.image_size,
+                        focal=CameraConfig.FovDegrees(y=math.degrees(spec.camera_fov_y)),
+                        clipping_near=0.05, clipping_far=10.0, z_near=0.05, z_far=10.0,
+                        X_PB=Transform(_camera_pose(spec)), renderer_name=RENDERER,
+                        renderer_class="RenderEngineVtk", rgb=True, depth=False,
+                        name="head_camera")
+
+
 def camera_info(spec: InspectionSpec) -> CameraInfo:
-    return CameraInfo(spec.image_size, spec.image_size, spec.camera_fov_y)
+    """The head camera's intrinsics."""
+    return camera_config(spec).MakeCameras()[0].core().intrinsics()
+
+
+def add_camera(builder: DiagramBuilder, scene_graph, config: CameraConfig) -> RgbdSensor:
+    """An RgbdSensor fixed in the world as ``config`` describes, rendering with VTK.
+
+    (Drake's ApplyCameraConfig would also add LCM image publishing, which a pipeline that
+    records frames in-process does not want; the cameras themselves come from the config.)
+    """
+    if not scene_graph.HasRenderer(config.renderer_name):
+        scene_graph.AddRenderer(config.renderer_name,
+                                MakeRenderEngineVtk(RenderEngineVtkParams()))
+    color, depth = config.MakeCameras()
+    camera = builder.AddSystem(RgbdSensor(scene_graph.world_frame_id(),
+                                          config.X_PB.GetDeterministicValue(), color, depth))
+    camera.set_name(config.name)
+    builder.Connect(scene_graph.get_query_output_port(), camera.query_object_input_port())
+    return camera
 
 
 def project_to_image(points_world, spec: InspectionSpec = DEFAULT_INSPECTION) -> np.ndarray:
@@ -206,15 +232,7 @@ def build_inspection_diagram(controller, spec: InspectionSpec = DEFAULT_INSPECTI
     load_arm(plant)
     _add_scene_geometry(plant, spec)
     plant.Finalize()
-    camera = None
-    if render:
-        scene_graph.AddRenderer(RENDERER, MakeRenderEngineVtk(RenderEngineVtkParams()))
-        core = RenderCameraCore(RENDERER, camera_info(spec), ClippingRange(0.05, 10.0),
-                                RigidTransform())
-        camera = builder.AddSystem(RgbdSensor(
-            scene_graph.world_frame_id(), _camera_pose(spec),
-            ColorRenderCamera(core, False), DepthRenderCamera(core, DepthRange(0.05, 10.0))))
-        builder.Connect(scene_graph.get_query_output_port(), camera.query_object_input_port())
+    camera = add_camera(builder, scene_graph, camera_config(spec)) if render else None
     builder.AddSystem(controller)
     inverse_dynamics = builder.AddSystem(InverseDynamics(
         plant, InverseDynamics.InverseDynamicsMode.kInverseDynamics))
@@ -232,44 +250,39 @@ def build_inspection_diagram(controller, spec: InspectionSpec = DEFAULT_INSPECTI
     return InspectionDiagram(builder.Build(), plant, controller, camera, spec)
 
 
-@dataclass
-class InspectionRecording:
-    """Frames at the control rate: row k is the state/image at t_k and the action held after."""
-
-    images: np.ndarray        # (T, H, W, 3) uint8
-    states: np.ndarray        # (T, 16) [q, v]
-    actions: np.ndarray       # (T, 8) desired accelerations
-    modes: np.ndarray         # (T,) active goal index (evaluation only)
-    times: np.ndarray         # (T,) s
-    render_seconds: float     # time spent rendering
-
-
 def run_inspection(handles: InspectionDiagram, num_frames: int, initial_q=None,
                    progress: str | None = None, record_images: bool = True,
-                   stop_after_switches: int | None = None) -> InspectionRecording:
+                   stop_after_switches: int | None = None) -> Demonstrations:
     """Simulates up to ``num_frames`` control periods and samples state, image, action and
     mode; with ``stop_after_switches`` it stops once the controller's mode has changed that many
-    times (10 tours of K goals: 10 K switches)."""
-    import time
+    times (10 tours of K goals: 10 K switches).
 
+    Returns one episode of Demonstrations: row k is the state (and image) at t_k and the
+    action (desired accelerations, rad/s^2) held after it; ``teacher_mode`` is the
+    controller's mode (the active goal); ``metadata["render_seconds"]`` the time spent
+    rendering.
+    """
     spec = handles.spec
     simulator = Simulator(handles.diagram)
+    simulator.get_mutable_integrator().set_target_accuracy(INSPECTION_ACCURACY)
     context = simulator.get_mutable_context()
     plant_context = handles.plant.GetMyMutableContextFromRoot(context)
     q0 = inspection_goals(spec)[-1] if initial_q is None else np.asarray(initial_q, float)
     handles.plant.SetPositions(plant_context, q0)
-    simulator.get_mutable_integrator().set_target_accuracy(1e-5)
     simulator.Initialize()
     controller_context = handles.controller.GetMyContextFromRoot(context)
     action_port = handles.controller.GetOutputPort("action")
     mode_port = handles.controller.GetOutputPort("mode")
     images, states, actions, modes = [], [], [], []
     render_s = 0.0
-    for k in tqdm(range(num_frames + 1), desc=progress, disable=progress is None, leave=False):
+    total = num_frames if stop_after_switches is None else None
+    bar = tqdm(total=total, desc=progress, disable=progress is None, leave=False, unit="frame")
+    for k in range(num_frames + 1):
         simulator.AdvanceTo(k * spec.control_period)
         if k > 0:   # outputs now hold what was applied over [t_k-1, t_k)
             actions.append(action_port.Eval(controller_context).copy())
             modes.append(int(mode_port.Eval(controller_context)[0]))
+            bar.update()
             switches = int(np.sum(np.diff(modes) != 0))
             if stop_after_switches is not None and switches >= stop_after_switches:
                 break
@@ -282,8 +295,10 @@ def run_inspection(handles: InspectionDiagram, num_frames: int, initial_q=None,
                 handles.camera.GetMyContextFromRoot(context))
             render_s += time.perf_counter() - start
             images.append(np.array(image.data[:, :, :3], dtype=np.uint8))
+    bar.close()
     count = len(actions)
-    shape = (0, spec.image_size, spec.image_size, 3)
-    return InspectionRecording(np.array(images[:count]) if images else np.zeros(shape, np.uint8),
-                               np.array(states[:count]), np.array(actions), np.array(modes),
-                               np.arange(count) * spec.control_period, render_s)
+    return Demonstrations(np.array(states[:count]), np.array(actions),
+                          np.arange(count) * spec.control_period, np.zeros(count, dtype=int),
+                          teacher_mode=np.array(modes),
+                          images=np.array(images[:count]) if images else None,
+                          metadata={"render_seconds": render_s})

@@ -6,8 +6,6 @@ SDN controller, the baselines). :class:`PendulumClosedLoop` builds it once and r
 initial states.
 """
 
-from __future__ import annotations
-
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,7 +16,14 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, RandomSource
 from tqdm import tqdm
 
+from sdn_drake.demonstrations import Demonstrations
 from sdn_drake.pendulum import GYM_PENDULUM, PendulumSpec
+
+# The simulator's default Runge-Kutta 3 integrator, with error control tightened to this.
+# (Drake's ApplySimulatorConfig would start its integrator from another initial step, 0.01 s
+# instead of 1e-4 s; the demonstrations then move by ~1e-8, and the FC baseline's reward, which
+# is sensitive to them, from -0.802 to -0.828. The pipelines keep their numbers.)
+PENDULUM_ACCURACY = 1e-6
 
 
 def set_pendulum_parameters(plant: PendulumPlant, plant_context, spec: PendulumSpec):
@@ -75,7 +80,7 @@ class PendulumClosedLoop:
         self._mode_log = LogVectorOutput(controller.GetOutputPort("mode"), builder, period)
         self.diagram = builder.Build()
         self.simulator = Simulator(self.diagram)
-        self.simulator.get_mutable_integrator().set_target_accuracy(1e-6)
+        self.simulator.get_mutable_integrator().set_target_accuracy(PENDULUM_ACCURACY)
         self._generator = RandomGenerator(noise_seed)
         self._default_context = self.diagram.CreateDefaultContext()
 
@@ -113,7 +118,7 @@ def evaluate_closed_loop(controller, initial_states, spec: PendulumSpec = GYM_PE
     loop = PendulumClosedLoop(controller, spec)
     rewards = np.empty(len(initial_states))
     for i, x0 in enumerate(tqdm(initial_states, desc=progress, disable=progress is None,
-                                leave=False)):
+                                leave=False, unit="episode")):
         r = loop.rollout(x0)
         rewards[i] = spec.reward(r.states, r.actions).mean()
     return rewards
@@ -121,15 +126,15 @@ def evaluate_closed_loop(controller, initial_states, spec: PendulumSpec = GYM_PE
 
 def record_demonstrations(teacher, num_samples: int, seed: int,
                           spec: PendulumSpec = GYM_PENDULUM, start_speed_range: float = 6.0,
-                          episode_steps: int | None = None, progress: str | None = None):
+                          episode_steps: int | None = None, progress: str | None = None,
+                          metadata: dict | None = None) -> Demonstrations:
     """Records ``num_samples`` state-action pairs of ``teacher`` in closed loop with the plant.
 
     Episodes of ``episode_steps`` (default the spec's) start from angles uniform on the circle and
     speeds uniform in [-start_speed_range, start_speed_range] rad/s: wider than the evaluation
     start distribution, so that the demonstrations visit high energies (the spin law) as well as
-    swing-ups and balancing (persistent excitation).
-
-    Returns (states, actions, modes, times, episodes) arrays with N = num_samples rows.
+    swing-ups and balancing (persistent excitation). The teacher's ``mode`` output becomes the
+    evaluation-only ``teacher_mode``; ``metadata`` is stored with them.
     """
     if num_samples < 1:
         raise ValueError(f"num_samples must be >= 1, got {num_samples}")
@@ -138,9 +143,11 @@ def record_demonstrations(teacher, num_samples: int, seed: int,
     loop = PendulumClosedLoop(teacher, spec, noise_seed=seed)
     starts = spec.sample_initial_states(num_episodes, seed, speed_range=start_speed_range)
     parts = []
-    for i, x0 in enumerate(tqdm(starts, desc=progress, disable=progress is None, leave=False)):
+    for i, x0 in enumerate(tqdm(starts, desc=progress, disable=progress is None, leave=False,
+                                unit="episode")):
         r = loop.rollout(x0, steps)
-        parts.append((r.states, r.actions, r.modes, r.times, np.full(steps, i)))
-    states, actions, modes, times, episodes = (np.concatenate(p)[:num_samples]
+        parts.append((r.states, r.actions, r.times, np.full(steps, i), r.modes))
+    states, actions, times, episodes, modes = (np.concatenate(p)[:num_samples]
                                                for p in zip(*parts))
-    return states, actions, modes, times, episodes
+    return Demonstrations(states, actions, times, episodes, teacher_mode=modes,
+                          metadata=dict(metadata or {}))

@@ -1,15 +1,12 @@
 """Saving trained torch models as checkpoints, and loading them back into torch."""
 
-from __future__ import annotations
-
 from importlib.metadata import PackageNotFoundError, version
 
 import torch
 
-from sdn_drake.checkpoint import CheckpointError, read_checkpoint, write_checkpoint
-from sdn_drake.laws import PidLawFamily
-from sdn_drake.models.networks import (FullyConnectedPolicy, MixtureDensityNetwork,
-                                       SwitchingDensityNetwork)
+from sdn_drake.checkpoint import CheckpointError, ModelDescription, read_checkpoint, \
+    write_checkpoint
+from sdn_drake.models.networks import MODEL_CLASSES, SwitchingDensityNetwork
 
 
 def package_version() -> str:
@@ -19,79 +16,41 @@ def package_version() -> str:
         return "unknown"
 
 
-def save_model(model, path, family: PidLawFamily, training: dict | None = None):
-    """Writes ``model`` (SDN, FC or MDN; state or image input) and everything needed to use
-    it to ``path``."""
-    from sdn_drake.models.image import (ImageGoalRegressor, ImageMixtureDensityNetwork,
-                                        ImageSwitchingDensityNetwork)
-
-    if isinstance(model, (ImageSwitchingDensityNetwork, ImageGoalRegressor,
-                          ImageMixtureDensityNetwork)):
-        kind = {ImageSwitchingDensityNetwork: "sdn", ImageGoalRegressor: "cnn",
-                ImageMixtureDensityNetwork: "mdn"}[type(model)]
-        config = {"kind": kind, "observation": "image", "cnn": model.cnn.to_json(),
-                  "family": family.to_json(), "training": training or {},
-                  "package_version": package_version()}
-        if kind == "sdn":
-            config["num_modes"] = model.num_modes
-        if kind == "mdn":
-            config["num_components"] = model.num_components
-        write_checkpoint(path, config, {k: v.detach().cpu().numpy()
-                                        for k, v in model.state_dict().items()})
-        return
-    def hidden(mlp):
-        return [m.out_features for m in mlp if hasattr(m, "out_features")][:-1]
-
+def describe(model) -> ModelDescription:
+    """The checkpoint description of a trained model."""
     if isinstance(model, SwitchingDensityNetwork):
-        arch = {"kind": "sdn", "num_modes": model.num_modes, "hidden": hidden(model.encoder)}
-    elif isinstance(model, FullyConnectedPolicy):
-        arch = {"kind": "fc", "hidden": hidden(model.net)}
-    elif isinstance(model, MixtureDensityNetwork):
-        arch = {"kind": "mdn", "num_components": model.num_components,
-                "hidden": hidden(model.net)}
+        num_modes, target = model.num_modes, "law"
     else:
-        raise TypeError(f"cannot save a {type(model).__name__}")
-    config = {**arch, "observation": "state", "periodic_features": model.periodic,
-              "family": family.to_json(),
-              "training": training or {}, "package_version": package_version()}
-    arrays = {k: v.detach().cpu().numpy() for k, v in model.state_dict().items()}
-    write_checkpoint(path, config, arrays)
+        num_modes, target = getattr(model, "num_components", 1), model.target
+    return ModelDescription(model.kind, model.encoder.spec, model.family, num_modes, target)
+
+
+def save_model(model, path, training: dict | None = None):
+    """Writes ``model`` (any model of :mod:`sdn_drake.models.networks`) and everything needed
+    to use it to ``path``; ``training`` (seed, config, seconds, ...) is stored beside it."""
+    write_checkpoint(path, describe(model), {k: v.detach().cpu().numpy()
+                                             for k, v in model.state_dict().items()},
+                     training, package_version())
+
+
+def build_model(description: ModelDescription):
+    """An untrained torch module of the described architecture."""
+    cls = MODEL_CLASSES[description.model]
+    if description.model == "sdn":
+        return cls(description.encoder, description.family, description.num_modes)
+    if description.model == "mdn":
+        return cls(description.encoder, description.family, description.num_modes,
+                   description.target)
+    return cls(description.encoder, description.family, description.target)
 
 
 def load_model(path):
     """Rebuilds the torch module of a checkpoint (eval mode). Returns (model, config)."""
-    config, arrays = read_checkpoint(path)
-    family = PidLawFamily.from_json(config["family"])
-    kind = config["kind"]
-    if config.get("observation") == "image":
-        from sdn_drake.models.image import (CnnSpec, ImageGoalRegressor,
-                                            ImageMixtureDensityNetwork,
-                                            ImageSwitchingDensityNetwork)
-        cnn = CnnSpec.from_json(config["cnn"])
-        model = {"sdn": lambda: ImageSwitchingDensityNetwork(family, config["num_modes"], cnn),
-                 "cnn": lambda: ImageGoalRegressor(family, cnn),
-                 "mdn": lambda: ImageMixtureDensityNetwork(family, config["num_components"],
-                                                           cnn)}[kind]()
-        if kind == "sdn":
-            model.mode_parameters.double()
-        return _load_weights(model, arrays, path, f"image {kind}"), config
-    hidden = tuple(config["hidden"])
-    if kind == "sdn":
-        model = SwitchingDensityNetwork(family, config["num_modes"], hidden)
-    elif kind == "fc":
-        model = FullyConnectedPolicy(family.num_joints, config["periodic_features"],
-                                     family.action_limit, hidden)
-    else:
-        model = MixtureDensityNetwork(family.num_joints, config["periodic_features"],
-                                      config["num_components"], hidden)
-    return _load_weights(model.double(), arrays, path, kind), config
-
-
-def _load_weights(model, arrays, path, what: str):
-    """Loads checkpoint arrays into ``model`` (eval mode), or says why they do not fit."""
+    description, config, arrays = read_checkpoint(path)
+    model = build_model(description)
     try:
         model.load_state_dict({k: torch.as_tensor(v) for k, v in arrays.items()})
     except RuntimeError as err:
-        raise CheckpointError(f"{path}: weights do not fit the {what} architecture in its "
-                              f"config ({err})") from err
-    return model.eval()
+        raise CheckpointError(f"{path}: weights do not fit the {description.model} "
+                              f"architecture in its config ({err})") from err
+    return model.eval(), config

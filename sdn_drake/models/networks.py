@@ -1,110 +1,185 @@
-"""Learned models: the switching density network and the baselines (fully connected, MDN).
+"""The learned models: the switching density network and its two baselines, on any encoder.
 
-All take standardised features (see :mod:`sdn_drake.features`) and carry their normalisation as
-buffers, so a model maps raw joint states to outputs.
+Every model is an encoder (:mod:`sdn_drake.models.encoders`: state MLP or image CNN) followed by a
+head, and every model has ``log_likelihood(observations, states, actions, history)``: the
+per-sample log-likelihood of the demonstrated actions, the quantity all of them are trained on
+(the FC regressor of actions, trained by squared error, is the one exception).
+
+- :class:`SwitchingDensityNetwork`: logits (K) -> Gumbel switch -> bias-free ``Linear(K, P)``;
+  column k of its weight is mode k's packed law parameters, so a one-hot switch selects one law.
+- :class:`MixtureDensityNetwork`: K mixture weights and K components, each either a Gaussian
+  over the action (``target="action"``) or a set of law parameters (``target="law"``).
+- :class:`Regressor`: the observation -> the action (``"action"``, the paper's FC baseline) or
+  the law parameters (``"law"``, the CNN baseline) directly, no switch.
+
+States are ``[q, v]`` (B, 2n) in Drake's order; actions (B, n) in the family's units.
 """
-
-from __future__ import annotations
 
 import math
 
 import torch
 from torch import nn
 
-from sdn_drake.features import feature_dim, state_features
-from sdn_drake.laws import PidLawFamily
+from sdn_drake.laws import PidLawFamily, censored_normal_log_prob
+from sdn_drake.models.encoders import build_encoder
 from sdn_drake.models.switching import GumbelSwitch
 
-
-def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int) -> nn.Sequential:
-    """Fully connected ReLU layers; the numpy policies evaluate exactly this layout."""
-    layers, d = [], in_dim
-    for h in hidden:
-        layers += [nn.Linear(d, h), nn.ReLU()]
-        d = h
-    layers.append(nn.Linear(d, out_dim))
-    return nn.Sequential(*layers)
+TARGETS = ("action", "law")
 
 
-class _StateInput(nn.Module):
-    """Raw states -> standardised features."""
-
-    def __init__(self, num_joints: int, periodic: bool):
-        super().__init__()
-        self.num_joints = num_joints
-        self.periodic = periodic
-        d = feature_dim(num_joints, periodic)
-        self.register_buffer("feature_mean", torch.zeros(d))
-        self.register_buffer("feature_std", torch.ones(d))
-
-    def fit_normalisation(self, states: torch.Tensor):
-        f = state_features(states, self.periodic)
-        self.feature_mean.copy_(f.mean(0))
-        self.feature_std.copy_(f.std(0).clamp_min(1e-6))
-
-    def features(self, states):
-        return (state_features(states, self.periodic) - self.feature_mean) / self.feature_std
+def mixture_log_likelihood(log_weights, component_log_likelihoods):
+    """log sum_k w_k p_k per sample: (B, K) log weights and (B, K) log-likelihoods -> (B,)."""
+    return torch.logsumexp(log_weights + component_log_likelihoods, dim=-1)
 
 
-class SwitchingDensityNetwork(_StateInput):
+def law_log_likelihood(family: PidLawFamily, states, actions, packed, history=None):
+    """(B,) log-likelihood of ``actions`` under the laws with packed parameters ``packed``
+    (B, P); ``history`` = (history_sum, history_count) for families with an integral term."""
+    n = family.num_joints
+    history_sum, history_count = history if history is not None else (None, None)
+    return family.log_likelihood_torch(family.unpack_torch(packed), states[:, :n],
+                                       states[:, n:], actions, history_sum, history_count)
+
+
+def table_log_likelihoods(family: PidLawFamily, table, states, actions, history=None):
+    """(B, K) log-likelihood of every sample under every row of the (K, P) parameter table."""
+    b, k = len(states), len(table)
+    packed = table[None, :, :].expand(b, k, table.shape[1]).reshape(b * k, -1)
+
+    def rep(t):
+        return t.repeat_interleave(k, dim=0)
+
+    hist = None if history is None else (rep(history[0]), rep(history[1]))
+    return law_log_likelihood(family, rep(states), rep(actions), packed, hist).reshape(b, k)
+
+
+def _check_target(target: str):
+    if target not in TARGETS:
+        raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
+
+
+class SwitchingDensityNetwork(nn.Module):
     """Observation -> one of K modes -> that mode's PID law parameters.
 
-    encoder (ReLU MLP) -> logits (K) -> Gumbel switch -> bias-free ``nn.Linear(K, P)``. Column k
-    of ``mode_parameters.weight`` is mode k's packed law parameters (see
-    :class:`~sdn_drake.laws.PidLawFamily`), so a one-hot switch selects one law exactly.
+    Args:
+        encoder: a spec from :mod:`sdn_drake.features` (what the switch reads).
+        family: the PID law family of every mode.
+        num_modes: K.
+        hard_switch: straight-through Gumbel-softmax (one-hot forward) during training.
     """
 
-    def __init__(self, family: PidLawFamily, num_modes: int = 3,
-                 hidden: tuple[int, ...] = (16, 16, 16), hard_switch: bool = False):
+    kind = "sdn"
+
+    def __init__(self, encoder, family: PidLawFamily, num_modes: int = 3,
+                 hard_switch: bool = False):
         if num_modes < 1:
             raise ValueError(f"num_modes must be >= 1, got {num_modes}")
-        super().__init__(family.num_joints, family.wrap_error)
+        super().__init__()
         self.family = family
         self.num_modes = num_modes
-        self.encoder = mlp(feature_dim(family.num_joints, family.wrap_error), hidden, num_modes)
+        self.encoder = build_encoder(encoder, family, num_modes)
         self.switch = GumbelSwitch(hard=hard_switch)
-        self.mode_parameters = nn.Linear(num_modes, family.num_learned, bias=False)
+        self.mode_parameters = nn.Linear(num_modes, family.num_learned, bias=False).double()
 
-    def forward(self, states, temperature: float = 1.0):
+    def logits(self, observations):
+        """(B, K) switch logits."""
+        return self.encoder(observations)
+
+    def forward(self, observations, temperature: float = 1.0):
         """Returns (logits (B, K), switch (B, K), packed law parameters (B, P))."""
-        logits = self.encoder(self.features(states))
+        logits = self.logits(observations)
         switch = self.switch(logits, temperature)
-        return logits, switch, self.mode_parameters(switch)
+        return logits, switch, self.mode_parameters(switch.double())
 
     def mode_table(self) -> torch.Tensor:
         """(K, P) packed parameters of every mode."""
         return self.mode_parameters.weight.detach().T.clone()
 
+    def mode_log_likelihoods(self, states, actions, history=None):
+        """(B, K) log-likelihood of every sample under every mode's law."""
+        return table_log_likelihoods(self.family, self.mode_parameters.weight.T, states,
+                                     actions, history)
 
-class FullyConnectedPolicy(_StateInput):
-    """The paper's behaviour-cloning baseline: state -> action, ``limit * tanh`` output."""
-
-    def __init__(self, num_joints: int, periodic: bool, action_limit: float | None,
-                 hidden: tuple[int, ...] = (16, 16, 16)):
-        super().__init__(num_joints, periodic)
-        self.action_limit = action_limit
-        self.net = mlp(feature_dim(num_joints, periodic), hidden, num_joints)
-
-    def forward(self, states):
-        out = self.net(self.features(states))
-        return out if self.action_limit is None else self.action_limit * torch.tanh(out)
+    def log_likelihood(self, observations, states, actions, history=None):
+        """(B,) log marginal likelihood with the softmax switch, log sum_k p_k p(u | law k)."""
+        log_weights = torch.log_softmax(self.logits(observations).double(), -1)
+        return mixture_log_likelihood(log_weights, self.mode_log_likelihoods(states, actions,
+                                                                             history))
 
 
-class MixtureDensityNetwork(_StateInput):
-    """State -> K Gaussian components over the action (weights, means, log std devs)."""
+class MixtureDensityNetwork(nn.Module):
+    """Observation -> K mixture weights and K components (see the module docstring)."""
 
-    def __init__(self, num_joints: int, periodic: bool, num_components: int = 3,
-                 hidden: tuple[int, ...] = (16, 16, 16)):
-        super().__init__(num_joints, periodic)
+    kind = "mdn"
+
+    def __init__(self, encoder, family: PidLawFamily, num_components: int = 3,
+                 target: str = "action"):
+        _check_target(target)
+        super().__init__()
+        self.family = family
         self.num_components = num_components
-        self.net = mlp(feature_dim(num_joints, periodic), hidden,
-                       num_components * (1 + 2 * num_joints))
+        self.target = target
+        n, k = family.num_joints, num_components
+        per_component = 2 * n if target == "action" else family.num_learned
+        self.encoder = build_encoder(encoder, family, k * (1 + per_component))
+        if target == "law":
+            self.register_buffer("output_offset",
+                                 torch.zeros(family.num_learned, dtype=torch.float64))
 
-    def forward(self, states):
-        """Returns (logits (B, K), means (B, K, n), log_std (B, K, n))."""
-        out = self.net(self.features(states))
-        k, n = self.num_components, self.num_joints
-        logits = out[:, :k]
+    def forward(self, observations):
+        """target "action": (logits (B, K), means (B, K, n), log_std (B, K, n));
+        target "law": (logits (B, K), packed law parameters (B, K, P))."""
+        out = self.encoder(observations).double()
+        k, n = self.num_components, self.family.num_joints
+        if self.target == "law":
+            return out[:, :k], out[:, k:].reshape(len(out), k, -1) + self.output_offset
         means = out[:, k:k + k * n].reshape(-1, k, n)
         log_std = out[:, k + k * n:].reshape(-1, k, n).clamp(math.log(1e-3), math.log(10.0))
-        return logits, means, log_std
+        return out[:, :k], means, log_std
+
+    def log_likelihood(self, observations, states, actions, history=None):
+        if self.target == "law":
+            logits, params = self(observations)
+            per_component = torch.stack([law_log_likelihood(self.family, states, actions,
+                                                            params[:, c], history)
+                                         for c in range(self.num_components)], 1)
+        else:
+            logits, means, log_std = self(observations)
+            per_component = censored_normal_log_prob(means, log_std, actions[:, None, :],
+                                                     self.family.action_limit).sum(-1)
+        return mixture_log_likelihood(torch.log_softmax(logits, -1), per_component)
+
+
+class Regressor(nn.Module):
+    """Observation -> the action (limit * tanh when the family saturates) or the packed law
+    parameters, with no switch."""
+
+    kind = "regressor"
+
+    def __init__(self, encoder, family: PidLawFamily, target: str = "action"):
+        _check_target(target)
+        super().__init__()
+        self.family = family
+        self.target = target
+        self.encoder = build_encoder(encoder, family, family.num_joints if target == "action"
+                                     else family.num_learned)
+        if target == "law":
+            self.register_buffer("output_offset",
+                                 torch.zeros(family.num_learned, dtype=torch.float64))
+
+    def forward(self, observations):
+        out = self.encoder(observations)
+        if self.target == "law":
+            return out.double() + self.output_offset
+        limit = self.family.action_limit
+        return out if limit is None else limit * torch.tanh(out)
+
+    def log_likelihood(self, observations, states, actions, history=None):
+        if self.target != "law":
+            raise ValueError("an action regressor has no likelihood; it is fitted by squared "
+                             "error")
+        return law_log_likelihood(self.family, states, actions, self(observations), history)
+
+
+MODEL_CLASSES = {cls.kind: cls for cls in (SwitchingDensityNetwork, MixtureDensityNetwork,
+                                           Regressor)}

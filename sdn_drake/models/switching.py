@@ -1,7 +1,5 @@
 """The Gumbel-softmax switching layer and its temperature schedules."""
 
-from __future__ import annotations
-
 import math
 from dataclasses import dataclass
 
@@ -9,7 +7,7 @@ import torch.nn.functional as F
 from torch import nn
 
 
-@dataclass(frozen=True)
+@dataclass
 class TemperatureSchedule:
     """Gumbel-softmax temperature per epoch: exponential decay from ``start`` to ``end``.
 
@@ -21,6 +19,9 @@ class TemperatureSchedule:
     anneal: bool = True
 
     def __post_init__(self):
+        self.validate()
+
+    def validate(self):
         if not (self.start > 0 and self.end > 0):
             raise ValueError(f"temperatures must be > 0, got start={self.start} end={self.end}")
         if self.anneal and self.end > self.start:

@@ -1,7 +1,5 @@
 """The inspection demonstrator: visits the goals in a fixed order with a joint-space PD law."""
 
-from __future__ import annotations
-
 import numpy as np
 
 from sdn_drake.systems.sampled_law_controller import SampledLawController

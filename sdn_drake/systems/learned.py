@@ -1,16 +1,17 @@
 """Drake LeafSystems that run learned checkpoints (numpy only; no torch in the hot path)."""
 
-from __future__ import annotations
-
 import numpy as np
+from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
+from pydrake.systems.sensors import ImageRgba8U
 
 from sdn_drake.checkpoint import CheckpointError
 from sdn_drake.policy import Policy
 from sdn_drake.systems.sampled_law_controller import SampledLawController
 
 
-def _as_policy(checkpoint) -> Policy:
+def as_policy(checkpoint) -> Policy:
+    """A Policy from a checkpoint path, or the Policy itself."""
     return checkpoint if isinstance(checkpoint, Policy) else Policy(checkpoint)
 
 
@@ -21,81 +22,75 @@ class SdnController(SampledLawController):
     ([q, v], Drake order); for image checkpoints also ``image`` in (an ImageRgba8U, e.g. an
     RgbdSensor's colour image); ``action``, ``mode`` and ``parameters`` out (see
     :class:`SampledLawController`), sampled at ``period`` seconds (default: the law family's
-    ``dt``).
+    ``dt``). A non-finite state or a wrong image stops the simulation with an error naming the
+    port.
 
     Args:
         checkpoint: a path, or a :class:`~sdn_drake.policy.Policy` loaded from one.
     """
 
     def __init__(self, checkpoint, period: float | None = None):
-        policy = _as_policy(checkpoint)
-        if policy.kind != "sdn":
+        policy = as_policy(checkpoint)
+        if policy.model != "sdn":
             raise CheckpointError(f"{policy.path}: SdnController needs an sdn checkpoint, got "
-                                  f"{policy.kind!r}")
+                                  f"{policy.model!r}")
         super().__init__(policy.family, policy.mode_table,
                          policy.family.dt if period is None else period)
         self.policy = policy
         self.image_input_port = None
         if policy.observation == "image":
-            from pydrake.common.value import AbstractValue
-            from pydrake.systems.sensors import ImageRgba8U
-
-            size = policy._cnn.image_size
+            size = policy.image_size
             self.image_input_port = self.DeclareAbstractInputPort(
                 "image", AbstractValue.Make(ImageRgba8U(size, size)))
-            return
-        self._layers = policy._mlp.layers
-        self._mean, self._std = policy._mean, policy._std
-        self._periodic = policy.periodic
 
     def select_mode(self, context, state):
-        if self.image_input_port is not None:
-            image = self.image_input_port.Eval(context)
-            return self.policy.image_mode(np.asarray(image.data)[:, :, :3])
-        n = self._n
-        if self._periodic:
-            h = np.concatenate((np.cos(state[:n]), np.sin(state[:n]), state[n:]))
-        else:
-            h = state
-        h = (h - self._mean) / self._std
-        last = len(self._layers) - 1
-        for i, (w, b) in enumerate(self._layers):
-            h = w @ h + b
-            if i < last:
-                h = np.maximum(h, 0.0)
-        return int(h.argmax())
+        port = "state" if self.image_input_port is None else "image"
+        observation = (state if self.image_input_port is None
+                       else np.asarray(self.image_input_port.Eval(context).data))
+        try:
+            return int(self.policy.switch_logits(observation).argmax())
+        except ValueError as err:
+            raise ValueError(f"SdnController {self.get_name()!r}: input port {port!r}: "
+                             f"{err}") from err
 
 
 class PolicyController(LeafSystem):
-    """A sampled (zero-order-hold) controller for baseline checkpoints (fc, mdn).
+    """A sampled (zero-order-hold) controller for state-input baseline checkpoints (regressor,
+    mdn).
 
-    Ports: ``state`` in; ``action`` out (N·m) and ``mode`` out (MDN: the most probable
-    component; FC: always 0).
+    Ports: ``state`` in; ``action`` out and ``mode`` out (MDN: the most probable component;
+    regressor: always 0).
     """
 
     def __init__(self, checkpoint, period: float | None = None):
         super().__init__()
-        self.policy = _as_policy(checkpoint)
+        self.policy = as_policy(checkpoint)
         if self.policy.observation != "state":
             raise CheckpointError(f"{self.policy.path}: PolicyController runs state-input "
-                                  f"baselines; this is an image {self.policy.kind!r} model")
+                                  f"baselines; this is an image {self.policy.model!r} model")
         n = self.policy.num_joints
         period = self.policy.family.dt if period is None else period
-        self.DeclareVectorInputPort("state", 2 * n)
+        self.state_input_port = self.DeclareVectorInputPort("state", 2 * n)
         self._action = self.DeclareDiscreteState(n)
         self._mode = self.DeclareDiscreteState(1)
         self.DeclareInitializationDiscreteUpdateEvent(self._update)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-        self.DeclareStateOutputPort("action", self._action)
-        self.DeclareStateOutputPort("mode", self._mode)
+        self.action_output_port = self.DeclareStateOutputPort("action", self._action)
+        self.mode_output_port = self.DeclareStateOutputPort("mode", self._mode)
 
     def _update(self, context, discrete_state):
-        x = self.get_input_port(0).Eval(context)
-        discrete_state.set_value(self._action, self.policy.action(x))
-        discrete_state.set_value(self._mode, [self.policy.mode(x)])
+        x = self.state_input_port.Eval(context)
+        try:
+            action, mode = self.policy.action(x), self.policy.mode(x)
+        except ValueError as err:
+            raise ValueError(f"PolicyController {self.get_name()!r}: input port 'state': "
+                             f"{err}") from err
+        discrete_state.set_value(self._action, action)
+        discrete_state.set_value(self._mode, [mode])
 
 
 def controller_for(checkpoint, period: float | None = None):
-    """The Drake controller for any checkpoint: SdnController for sdn, else PolicyController."""
-    policy = _as_policy(checkpoint)
-    return (SdnController if policy.kind == "sdn" else PolicyController)(policy, period)
+    """The Drake controller for any checkpoint: SdnController for an SDN, else
+    PolicyController."""
+    policy = as_policy(checkpoint)
+    return (SdnController if policy.model == "sdn" else PolicyController)(policy, period)

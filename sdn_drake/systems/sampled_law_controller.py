@@ -1,6 +1,4 @@
-"""Base class for the sampled hybrid PID controllers (the teacher and the learned SDN)."""
-
-from __future__ import annotations
+"""Base class for the sampled hybrid PID controllers (the teachers, the learned SDN, one law)."""
 
 import numpy as np
 from pydrake.systems.framework import LeafSystem
@@ -74,6 +72,9 @@ class SampledLawController(LeafSystem):
 
     def _update(self, context, discrete_state, advance_history=True):
         x = self.state_input_port.Eval(context)
+        if not np.all(np.isfinite(x)):
+            raise ValueError(f"{type(self).__name__} {self.get_name()!r}: input port 'state' "
+                             f"holds NaN or inf: {x}")
         n = self._n
         q, v = x[:n], x[n:]
         mode = int(self.select_mode(context, x))
@@ -93,3 +94,14 @@ class SampledLawController(LeafSystem):
                                  self.family.saturate(mean + self.perturbation(context)))
         discrete_state.set_value(self._mode, [mode])
         discrete_state.set_value(self._parameters, self.mode_parameters[mode])
+
+
+class FixedLawController(SampledLawController):
+    """One PID law applied everywhere, sampled like the hybrid controllers (for checks of a
+    single mode in closed loop). ``parameters``: the law's packed learned parameters."""
+
+    def __init__(self, family: PidLawFamily, parameters, period: float):
+        super().__init__(family, np.atleast_2d(np.asarray(parameters, dtype=float)), period)
+
+    def select_mode(self, context, state):
+        return 0

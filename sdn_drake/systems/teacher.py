@@ -1,7 +1,5 @@
 """The reference hybrid controller of the pendulum: pump, spin and balance PD laws."""
 
-from __future__ import annotations
-
 import math
 from dataclasses import dataclass
 
@@ -15,7 +13,7 @@ PUMP, SPIN, BALANCE = 0, 1, 2
 MODE_NAMES = ("pump", "spin", "balance")
 
 
-@dataclass(frozen=True)
+@dataclass
 class EnergyTeacherGains:
     """The teacher's three laws on the upright error e = [wrap(theta - pi), theta_dot].
 

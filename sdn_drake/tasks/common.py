@@ -1,57 +1,111 @@
-"""Pipeline plumbing: atomic output folders, JSON writing, worker pools."""
+"""Pipeline plumbing: training jobs, worker processes that stop when told, and every output's
+provenance."""
 
-from __future__ import annotations
-
-import contextlib
-import json
 import multiprocessing
 import os
-import shutil
-import tempfile
+import platform
+import subprocess
+import threading
+import time
 from concurrent.futures import ProcessPoolExecutor
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
+from typing import Callable, Iterable
 
+from tqdm import tqdm
 
-@contextlib.contextmanager
-def atomic_output_dir(out: Path):
-    """Yields a temporary folder beside ``out`` that replaces ``out`` only if the block succeeds.
-
-    A failed run leaves any earlier ``out`` untouched and removes its own partial folder.
-    """
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o777 & ~umask)          # mkdtemp's folder is private; the result is not
-    try:
-        yield tmp
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    old = None
-    if out.exists():
-        old = out.with_name(f".{out.name}.old-{os.getpid()}")
-        os.replace(out, old)
-    os.replace(tmp, out)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
-
-
-def write_json(path: Path, data):
-    Path(path).write_text(json.dumps(data, indent=2, sort_keys=False) + "\n")
-
-
-def worker_pool(workers: int) -> ProcessPoolExecutor:
-    """A process pool whose workers use one torch thread each (spawned: no forked state)."""
-    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_init_worker)
-
-
-def _init_worker():
-    import torch
-    torch.set_num_threads(1)
+from sdn_drake.config import config_to_dict
+from sdn_drake.demonstrations import Demonstrations
+from sdn_drake.laws import PidLawFamily
+from sdn_drake.models.io import save_model
+from sdn_drake.models.training import train_baseline, train_sdn
 
 
 def default_workers() -> int:
     return max(1, min(2, os.cpu_count() or 1))
+
+
+def _exit_with_parent(parent: int):
+    while True:
+        time.sleep(1.0)
+        if os.getppid() != parent:
+            os._exit(1)
+
+
+def _init_worker():
+    """One torch thread per worker, and an exit as soon as the parent process is gone (after a
+    SIGKILL, say), so that no worker outlives the command."""
+    import torch  # workers train with one thread each; the parent may never need torch
+    torch.set_num_threads(1)
+    threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True).start()
+
+
+def run_jobs(function: Callable, jobs: Iterable[tuple], workers: int,
+             progress: str | None = None, unit: str = "job"):
+    """Yields ``function(*job)`` for every job, in the order of ``jobs``, computed in
+    ``workers`` spawned processes (one torch thread each).
+
+    On any exception in a job, KeyboardInterrupt or SystemExit, the queued jobs are cancelled
+    and the workers are terminated before the exception propagates, so that a stopped pipeline
+    leaves no process behind.
+    """
+    jobs = list(jobs)
+    pool = ProcessPoolExecutor(max_workers=workers,
+                               mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_init_worker)
+    try:
+        futures = [pool.submit(function, *job) for job in jobs]
+        for future in tqdm(futures, desc=progress, disable=progress is None, unit=unit):
+            yield future.result()
+    except BaseException:
+        for process in list(getattr(pool, "_processes", {}).values()):
+            process.terminate()
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
+
+
+def train_and_save(model: str, demos: Demonstrations, family: PidLawFamily, config, seed: int,
+                   out_path) -> dict:
+    """Trains one model ("sdn", "regressor" or "mdn") with a pipeline config's ``encoder`` and
+    ``sdn`` or ``baseline`` settings, saves its checkpoint and returns its history."""
+    if model == "sdn":
+        trained, history = train_sdn(demos, family, config.encoder, config.sdn, seed)
+        settings = config.sdn
+    else:
+        trained, history = train_baseline(model, demos, family, config.encoder,
+                                          config.baseline, seed)
+        settings = config.baseline
+    save_model(trained, out_path, {"seed": seed, "config": config_to_dict(settings),
+                                   "seconds": history["seconds"]})
+    return history
+
+
+def _version(name: str) -> str:
+    try:
+        return version(name)
+    except PackageNotFoundError:
+        return "not installed"
+
+
+def _commit() -> str | None:
+    """The git commit of the source checkout (with "+dirty" if modified), or None."""
+    root = Path(__file__).resolve().parents[2]
+    if not (root / ".git").exists():
+        return None
+    try:
+        commit = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], check=True,
+                                capture_output=True, text=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--",
+                                "sdn_drake"], check=True, capture_output=True, text=True,
+                               timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return commit + ("+dirty" if dirty else "")
+
+
+def provenance() -> dict:
+    """What made an output: package and dependency versions, the commit, the machine."""
+    return {"sdn_drake": _version("sdn-drake"), "drake": _version("drake"),
+            "torch": _version("torch"), "numpy": _version("numpy"), "commit": _commit(),
+            "python": platform.python_version(), "processor": platform.machine()}

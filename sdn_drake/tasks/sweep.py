@@ -1,25 +1,38 @@
 """The ablation of the paper's Figure 3: batch size x temperature annealing x regulariser.
 
 ``run_inspection_sweep(out, repeats, workers)`` trains an image SDN for every setting and repeat
-in parallel processes. Each finished run writes one JSON file under ``out/runs/`` (atomically),
-so a killed sweep continues where it stopped and finished runs are never redone. The summary
-(``sweep.json``, ``sweep.md``, ``rmse_kde.png``) is rebuilt from whatever runs exist.
+in worker processes. Each finished run writes one JSON file under ``out/runs/`` (atomically), so a
+killed sweep continues where it stopped and finished runs are never redone; a run file that does
+not parse is named and redone, and a resume with other settings (epochs, dataset) is refused. The
+summary (``sweep.json``, ``sweep.md``, ``rmse_kde.png``) is rebuilt from whatever runs exist.
 """
-
-from __future__ import annotations
 
 import itertools
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
-from sdn_drake.tasks.common import default_workers, worker_pool
+from sdn_drake.config import config_from_dict
+from sdn_drake.demonstrations import Demonstrations
+from sdn_drake.diagrams.inspection import DEFAULT_INSPECTION
+from sdn_drake.features import ImageEncoderSpec
+from sdn_drake.files import write_json, write_text
+from sdn_drake.laws import PidLawFamily
+from sdn_drake.models.switching import TemperatureSchedule
+from sdn_drake.models.training import TrainingData, predict_modes, train_sdn
+from sdn_drake.tasks import figures, reports
+from sdn_drake.tasks.common import default_workers, run_jobs
+from sdn_drake.tasks.inspection import (goals_recovered, inspection_sdn_config,
+                                        per_frame_rmse_deg, record_tour)
 
 BATCH_SIZES = (4, 8, 16, 32)
+RUN_FIELDS = ("setting", "seed", "epochs", "rmse_deg_per_frame", "rmse_deg", "goals_recovered",
+              "num_goals", "seconds")
+
+
+class SweepError(ValueError):
+    """A sweep folder that cannot be resumed as asked, with the reason."""
 
 
 def settings(batch_sizes=BATCH_SIZES):
@@ -31,34 +44,44 @@ def settings(batch_sizes=BATCH_SIZES):
 
 
 def _run_job(data_path: str, out_path: str, setting: dict, seed: int, epochs: int):
-    from sdn_drake.laws import PidLawFamily
-    from sdn_drake.models.image_training import (ImageTrainingConfig, predict_goals,
-                                                 train_image_model)
-    from sdn_drake.models.switching import TemperatureSchedule
-    from sdn_drake.tasks.inspection import goals_recovered, load_inspection_data, per_frame_rmse_deg
-
-    data = load_inspection_data(data_path)
-    half = len(data["images"]) // 2
-    family = PidLawFamily.from_json(data["metadata"]["family"])
-    goals = np.array(data["metadata"]["goals"])
-    config = ImageTrainingConfig(
+    demos = Demonstrations.load(data_path)
+    half = len(demos) // 2
+    family = config_from_dict(PidLawFamily, demos.metadata.get("family"),
+                              f"{data_path}: metadata.family")
+    goals = np.array(demos.metadata["goals"])
+    config = inspection_sdn_config(
         num_modes=len(goals), epochs=epochs, batch_size=setting["batch_size"],
         temperature=TemperatureSchedule(1.0, 0.1, anneal=setting["anneal"]),
         regulariser_weight=1.0 if setting["regulariser"] else 0.0)
-    model, history = train_image_model("sdn", data["images"][:half], data["states"][:half],
-                                       data["actions"][:half], family, config, seed)
-    rmse = per_frame_rmse_deg(predict_goals(model, data["images"][half:]),
-                              goals[data["modes"][half:]])
-    result = {"setting": setting, "seed": seed, "epochs": epochs,
-              "rmse_deg_per_frame": rmse.tolist(), "rmse_deg": float(rmse.mean()),
-              "goals_recovered": goals_recovered(model.mode_table().numpy(), goals),
-              "num_goals": len(goals),
-              "seconds": history["seconds"]}
-    fd, tmp = tempfile.mkstemp(dir=Path(out_path).parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(result, f)
-    os.replace(tmp, out_path)
+    encoder = ImageEncoderSpec()
+    model, history = train_sdn(demos.select(slice(0, half)), family, encoder, config, seed)
+    test = demos.select(slice(half, None))
+    predicted = model.mode_table()[predict_modes(model, TrainingData(test, family, encoder))]
+    rmse = per_frame_rmse_deg(predicted.numpy(), goals[test.teacher_mode])
+    write_json(out_path, {"setting": setting, "seed": seed, "epochs": epochs,
+                          "rmse_deg_per_frame": rmse.tolist(), "rmse_deg": float(rmse.mean()),
+                          "goals_recovered": goals_recovered(model.mode_table().numpy(), goals),
+                          "num_goals": len(goals), "seconds": history["seconds"]})
     return out_path
+
+
+def _finished(path: Path, epochs: int) -> bool:
+    """Whether ``path`` holds a complete run; a corrupt one is named (and will be redone)."""
+    if not path.is_file():
+        return False
+    try:
+        result = json.loads(path.read_text())
+        complete = isinstance(result, dict) and all(k in result for k in RUN_FIELDS)
+    except (OSError, json.JSONDecodeError):
+        complete = False
+    if not complete:
+        print(f"sweep: {path} is corrupt or incomplete; redoing that run")
+        return False
+    if result["epochs"] != epochs:
+        raise SweepError(f"{path} was trained for {result['epochs']} epochs, this sweep asks "
+                         f"for {epochs}; resume with --epochs {result['epochs']} or use a new "
+                         "--out")
+    return True
 
 
 def run_inspection_sweep(out, repeats: int = 10, workers: int | None = None, epochs: int = 60,
@@ -66,40 +89,31 @@ def run_inspection_sweep(out, repeats: int = 10, workers: int | None = None, epo
     """Runs (or resumes) the sweep and writes its summary. ``data_path``: an inspection dataset
     (default: ``out/inspection_demonstrations.npz``, recorded once if missing)."""
     out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise SweepError(f"{out}: exists and is not a folder")
     runs = out / "runs"
     runs.mkdir(parents=True, exist_ok=True)
     if data_path is None:
         data_path = out / "inspection_demonstrations.npz"
         if not data_path.is_file():
-            _record(data_path)
-    todo = []
-    for name, setting in settings(batch_sizes):
-        for r in range(repeats):
-            path = runs / f"{name}_r{r}.json"
-            if not path.is_file():
-                todo.append((str(path), setting, r))
-    if todo:
-        with worker_pool(workers or default_workers()) as pool:
-            futures = [pool.submit(_run_job, str(data_path), path, setting, seed, epochs)
-                       for path, setting, seed in todo]
-            for fut in tqdm(futures, desc=f"sweep ({len(todo)} runs left)",
-                            disable=not progress):
-                fut.result()
+            spec = DEFAULT_INSPECTION
+            record_tour(spec, spec.tours, {})[0].save(data_path)
+    manifest = out / "sweep_settings.json"
+    wanted = {"epochs": epochs, "dataset": str(Path(data_path).resolve())}
+    if manifest.is_file() and json.loads(manifest.read_text()) != wanted:
+        raise SweepError(f"{out} holds a sweep with other settings "
+                         f"({json.loads(manifest.read_text())}); this one asks for {wanted}. "
+                         "Resume with those settings or use a new --out")
+    write_json(manifest, wanted)
+    todo = [(str(runs / f"{name}_r{r}.json"), setting, r)
+            for name, setting in settings(batch_sizes) for r in range(repeats)
+            if not _finished(runs / f"{name}_r{r}.json", epochs)]
+    for _ in run_jobs(_run_job, [(str(data_path), path, setting, seed, epochs)
+                                 for path, setting, seed in todo],
+                      workers or default_workers(),
+                      f"sweep ({len(todo)} runs left)" if progress else None, unit="run"):
+        pass
     return summarise_sweep(out)
-
-
-def _record(path: Path):
-    from sdn_drake.diagrams.inspection import (DEFAULT_INSPECTION, build_inspection_diagram,
-                                               inspection_goals, run_inspection)
-    from sdn_drake.systems.inspection_teacher import InspectionTeacher
-    from sdn_drake.tasks.inspection import save_inspection_data
-
-    spec = DEFAULT_INSPECTION
-    goals = inspection_goals(spec)
-    rec = run_inspection(build_inspection_diagram(InspectionTeacher(spec, goals), spec), 100_000,
-                         stop_after_switches=spec.tours * spec.num_goals)
-    save_inspection_data(path, rec, {"family": spec.law_family().to_json(),
-                                     "goals": goals.tolist(), "tours": spec.tours})
 
 
 KDE_GRID = np.linspace(-3.5, 2.5, 400)
@@ -115,22 +129,19 @@ def log_kde(values) -> np.ndarray:
 
 def summarise_sweep(out) -> dict:
     """sweep.json, sweep.md and rmse_kde.png from the finished runs in ``out/runs``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     out = Path(out)
     groups: dict[str, list[dict]] = {}
     for path in sorted((out / "runs").glob("*.json")):
-        result = json.loads(path.read_text())
-        name = path.stem.rsplit("_r", 1)[0]
-        groups.setdefault(name, []).append(result)
-    rows = []
+        try:
+            result = json.loads(path.read_text())
+        except json.JSONDecodeError:
+            continue
+        groups.setdefault(path.stem.rsplit("_r", 1)[0], []).append(result)
     order = sorted(groups, key=lambda name: (groups[name][0]["setting"]["batch_size"],
                                              not groups[name][0]["setting"]["anneal"],
                                              not groups[name][0]["setting"]["regulariser"]))
     groups = {name: groups[name] for name in order}
+    rows = []
     for name, results in groups.items():
         rmse = np.array([r["rmse_deg"] for r in results])
         rows.append({"setting": name, **results[0]["setting"], "runs": len(results),
@@ -139,29 +150,8 @@ def summarise_sweep(out) -> dict:
                                                    for r in results)),
                      "seconds_mean": float(np.mean([r["seconds"] for r in results]))})
     summary = {"settings": rows}
-    (out / "sweep.json").write_text(json.dumps(summary, indent=2) + "\n")
-    lines = ["# Ablation: batch size × temperature annealing × cross-entropy regulariser", "",
-             "| setting | runs | median RMSE (deg) | mean RMSE (deg) | runs recovering all goals "
-             "| s per run |", "|---|---|---|---|---|---|"]
-    for r in rows:
-        lines.append(f"| {r['setting']} | {r['runs']} | {r['rmse_deg_median']:.3f} | "
-                     f"{r['rmse_deg_mean']:.3f} | {r['all_goals_recovered']} | "
-                     f"{r['seconds_mean']:.0f} |")
-    (out / "sweep.md").write_text("\n".join(lines) + "\n")
-    fig, axes = plt.subplots(1, 4, figsize=(16, 3.5), sharey=True, constrained_layout=True)
-    batches = sorted({r["batch_size"] for r in rows})
-    for ax, batch in zip(axes, batches):
-        for name, results in groups.items():
-            if results[0]["setting"]["batch_size"] != batch:
-                continue
-            values = np.log10(np.concatenate([r["rmse_deg_per_frame"] for r in results]) + 1e-3)
-            ax.plot(KDE_GRID, log_kde(values), label=name.split("_", 1)[1])
-        ax.set_title(f"batch size {batch}")
-        ax.set_xlabel("log10(per-frame RMSE in deg + 0.001)")
-        ax.set_yscale("log")
-        ax.set_ylim(1e-4, 10)
-    axes[0].set_ylabel("density (log scale)")
-    axes[0].legend(fontsize=7)
-    fig.savefig(out / "rmse_kde.png", dpi=110)
-    plt.close(fig)
+    write_json(out / "sweep.json", summary)
+    write_text(out / "sweep.md", reports.sweep_report(rows))
+    if groups:
+        figures.sweep_kde_figure(out / "rmse_kde.png", groups, KDE_GRID, log_kde)
     return summary

@@ -1,0 +1,77 @@
+"""Typed configs: dataclasses read from and written to YAML with Drake's typed YAML.
+
+Every config in sdn-drake (law families, encoders, training settings, pipeline settings) is a
+plain (mutable) dataclass with ``list`` rather than ``tuple`` fields, so that
+``pydrake.common.yaml.yaml_load_typed`` / ``yaml_dump_typed`` read and write it field by field,
+rejecting unknown fields and values of the wrong type. A config class may define ``validate()``;
+it runs (on every nested config too) after every load, so a loaded config is checked exactly as a constructed one.
+Checkpoints store the same configs as JSON (``dataclasses.asdict``), read back with
+:func:`config_from_dict`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import TypeVar
+
+from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+
+T = TypeVar("T")
+
+
+class ConfigError(ValueError):
+    """A config value or file that cannot be used; the message names the source and field."""
+
+
+def _checked(config, source: str):
+    """Runs ``validate()`` on every nested config, innermost first."""
+    for item in dataclasses.fields(config):
+        value = getattr(config, item.name)
+        if dataclasses.is_dataclass(value):
+            _checked(value, f"{source}: {item.name}")
+    validate = getattr(config, "validate", None)
+    if validate is not None:
+        try:
+            validate()
+        except ValueError as err:
+            raise ConfigError(f"{source}: {err}") from err
+    return config
+
+
+def config_from_dict(schema: type[T], data, source: str) -> T:
+    """``schema`` filled from a dict (missing fields keep their defaults), then validated."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: expected a mapping of {schema.__name__} fields, got "
+                          f"{type(data).__name__}")
+    return config_from_yaml(schema, json.dumps(data), source)
+
+
+def config_from_yaml(schema: type[T], text: str, source: str) -> T:
+    """``schema`` filled from YAML text, then validated; ConfigError naming ``source``."""
+    try:
+        config = yaml_load_typed(schema=schema, data=text)
+    except (RuntimeError, ValueError, TypeError, KeyError, AttributeError) as err:
+        raise ConfigError(f"{source}: not a valid {schema.__name__} ({err})") from err
+    return _checked(config, source)
+
+
+def load_config(schema: type[T], path) -> T:
+    """Reads a YAML config file (as printed by :func:`dump_config`)."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise ConfigError(f"{path}: cannot read the config file ({err.strerror})") from err
+    return config_from_yaml(schema, text, str(path))
+
+
+def dump_config(config) -> str:
+    """YAML text of a config dataclass; :func:`load_config` reads it back to an equal config."""
+    return yaml_dump_typed(config)
+
+
+def config_to_dict(config) -> dict:
+    """A JSON-ready dict of a config dataclass (for metrics and checkpoints)."""
+    return json.loads(json.dumps(dataclasses.asdict(config)))

@@ -1,0 +1,72 @@
+"""The one training engine: epochs of shuffled mini-batches, Adam, a cosine schedule, progress and
+a per-epoch history. Every model in sdn-drake is trained by :func:`fit`, with its loss as the
+argument."""
+
+import time
+from collections import defaultdict
+from typing import Callable
+
+import torch
+from tqdm import tqdm
+
+from sdn_drake.models.switching import TemperatureSchedule
+
+
+def shuffled_batches(num: int, batch_size: int, generator: torch.Generator):
+    """Shuffled index batches; an incomplete last batch is dropped (``drop_last``), since the
+    batch cross-entropy regulariser assumes a batch large enough to show every mode."""
+    order = torch.randperm(num, generator=generator)
+    stop = max(num - num % batch_size, min(num, batch_size))
+    for i in range(0, stop, batch_size):
+        yield order[i:i + batch_size]
+
+
+def fit(model: torch.nn.Module, batch_loss: Callable, num_samples: int, *, epochs: int,
+        batch_size: int, learning_rate: float, learning_rate_decay: bool,
+        generator: torch.Generator, temperature: TemperatureSchedule | None = None,
+        after_epoch: Callable[[], dict] | None = None, progress: str | None = None) -> dict:
+    """Trains ``model`` in place and returns its history.
+
+    Args:
+        batch_loss: ``batch_loss(indices, temperature) -> (loss, terms)``: the loss of one
+            mini-batch (a scalar tensor) and a dict of scalar tensors to log (e.g. nll).
+        temperature: the Gumbel-softmax schedule (None for models without a switch).
+        after_epoch: called in eval mode after every epoch; its dict entries are logged.
+        progress: a tqdm label, or None for no bar.
+    Returns:
+        history: per-epoch lists (each term's batch mean, ``temperature``, after_epoch's
+        entries) and ``seconds``.
+    """
+    optimiser = torch.optim.Adam(model.parameters(), lr=learning_rate)
+    schedule = (torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, epochs)
+                if learning_rate_decay else None)
+    history = defaultdict(list)
+    start = time.perf_counter()
+    for epoch in tqdm(range(epochs), desc=progress, disable=progress is None, leave=False,
+                      unit="epoch"):
+        tau = None if temperature is None else temperature(epoch, epochs)
+        model.train()
+        sums, batches = defaultdict(float), 0
+        for idx in shuffled_batches(num_samples, batch_size, generator):
+            loss, terms = batch_loss(idx, tau)
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            for name, value in terms.items():
+                sums[name] += float(value.detach())
+            batches += 1
+        if schedule is not None:
+            schedule.step()
+        for name, total in sums.items():
+            history[name].append(total / batches)
+        if tau is not None:
+            history["temperature"].append(tau)
+        if after_epoch is not None:
+            model.eval()
+            with torch.no_grad():
+                for name, value in after_epoch().items():
+                    history[name].append(value)
+    history = dict(history)
+    history["seconds"] = time.perf_counter() - start
+    model.eval()
+    return history

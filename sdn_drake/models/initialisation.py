@@ -1,0 +1,197 @@
+"""Label-free starts for the bias-free layer of an SDN, chosen by the law family.
+
+What a good start is depends on what the family learns, not on what the switch reads:
+
+- ``"local_fit"`` (gains learned, reference fixed): K laws that are each right somewhere.
+  The law is fitted by least squares around random anchor states (their nearest
+  demonstrations in standardised state-feature space), and K candidates are picked greedily,
+  each explaining the most demonstrations the others do not.
+- ``"implied_goals"`` (reference learned, gains fixed and non-zero): with known gains every
+  demonstration implies a goal, mu = q - (u - kd v) / kp; k-means++ and Lloyd iterations on
+  those give K goals.
+- ``"random"``: gains ~ N(0, init_gain_std^2), references at demonstrated positions.
+
+Noise, where learned, starts at ``init_noise`` (N·m). ``"auto"`` picks the first strategy that
+fits the family. Only states and actions are used, never the teacher's mode labels.
+"""
+
+import math
+
+import torch
+
+from sdn_drake.features import state_features
+from sdn_drake.laws import PidLawFamily, wrap_angle
+from sdn_drake.models.encoders import standardisation
+
+STRATEGIES = ("auto", "local_fit", "implied_goals", "random")
+_GAINS = ("kp", "kd", "ki")
+
+
+def applicable_strategy(family: PidLawFamily, requested: str) -> str:
+    """The strategy ``requested`` resolves to for ``family`` (ValueError if it cannot apply)."""
+    gains_learned = any(name in family.learned for name in _GAINS)
+    local = gains_learned and "reference" not in family.learned
+    implied = ("reference" in family.learned and not gains_learned
+               and bool(all(family.default("kp") != 0)))
+    if requested == "auto":
+        return "local_fit" if local else "implied_goals" if implied else "random"
+    if requested == "local_fit" and not local:
+        raise ValueError("init 'local_fit' needs a family that learns gains with a fixed "
+                         "reference")
+    if requested == "implied_goals" and not implied:
+        raise ValueError("init 'implied_goals' needs a family that learns the reference with "
+                         "fixed, non-zero proportional gains")
+    if requested not in STRATEGIES:
+        raise ValueError(f"init must be one of {STRATEGIES}, got {requested!r}")
+    return requested
+
+
+def initial_mode_parameters(family: PidLawFamily, states, actions, num_modes: int, settings,
+                            generator: torch.Generator) -> torch.Tensor:
+    """(K, P) packed law parameters to start the bias-free layer from.
+
+    ``settings`` holds ``init``, ``init_gain_std``, ``init_noise``, ``init_neighbours`` and
+    ``init_candidates`` (an :class:`~sdn_drake.models.training.SdnConfig`).
+    """
+    strategy = applicable_strategy(family, settings.init)
+    n, k = family.num_joints, num_modes
+    local = goals = None
+    if strategy == "local_fit":
+        local = local_law_fit(family, states, actions, k, settings, generator)
+    elif strategy == "implied_goals":
+        goals = kmeans(implied_references(family, states, actions), k, generator)
+    columns = []
+    for name in family.learned:
+        if name == "reference":
+            if goals is None:
+                picks = torch.randint(len(states), (k,), generator=generator)
+                columns.append(states[picks, :n])
+            else:
+                columns.append(goals)
+        elif name == "log_noise":
+            columns.append(torch.full((k, n), math.log(settings.init_noise), dtype=states.dtype))
+        else:
+            column = settings.init_gain_std * torch.randn(k, n, generator=generator,
+                                                          dtype=states.dtype)
+            for mode in range(k):
+                if local is not None and name in local[mode]:
+                    column[mode] = local[mode][name]
+            columns.append(column)
+    return torch.cat(columns, dim=1)
+
+
+def implied_references(family: PidLawFamily, states, actions):
+    """The goal each demonstration implies when the gains are known:
+    u = kp (q - mu) + kd v  =>  mu = q - (u - kd v) / kp."""
+    n = family.num_joints
+    kp = torch.as_tensor(family.default("kp"))
+    kd = torch.as_tensor(family.default("kd"))
+    if torch.any(kp == 0):
+        raise ValueError("implied references need non-zero proportional gains")
+    return states[:, :n] - (actions - kd * states[:, n:]) / kp
+
+
+def kmeans(points: torch.Tensor, k: int, generator: torch.Generator, iterations: int = 20):
+    """k-means++ seeding and Lloyd iterations, drawing from ``generator``.
+
+    (Written in torch rather than with ``scipy.cluster.vq`` so that it draws from the
+    training's own generator, which keeps every run reproducible digit for digit.)
+    """
+    picks = [int(torch.randint(len(points), (1,), generator=generator))]
+    d2 = ((points - points[picks[0]]) ** 2).sum(-1)
+    for _ in range(1, k):
+        picks.append(int(torch.multinomial(d2 / d2.sum().clamp_min(1e-300), 1,
+                                           generator=generator)))
+        d2 = torch.minimum(d2, ((points - points[picks[-1]]) ** 2).sum(-1))
+    centres = points[picks].clone()
+    for _ in range(iterations):
+        assignment = torch.cdist(points, centres).argmin(-1)
+        for c in range(k):
+            if torch.any(assignment == c):
+                centres[c] = points[assignment == c].mean(0)
+    return centres
+
+
+def _fixed_parameters(family: PidLawFamily, dtype) -> dict:
+    params = family.unpack_torch(torch.zeros(1, family.num_learned, dtype=dtype))
+    return {name: value[0] for name, value in params.items()}
+
+
+def _local_gain_fit(family: PidLawFamily, states, actions, neighbours: torch.Tensor):
+    """Least-squares gains (kp, kd per joint) of the law on unsaturated neighbours, with the
+    family's fixed reference, and the residual spread (N·m); None when too few samples are
+    unsaturated."""
+    n = family.num_joints
+    limit = family.action_limit
+    fixed = _fixed_parameters(family, states.dtype)
+    q, v, u = states[neighbours, :n], states[neighbours, n:], actions[neighbours]
+    e = q - fixed["reference"]
+    if family.wrap_error:
+        e = wrap_angle(e)
+    gains, residuals = {}, []
+    for j in range(n):
+        keep = torch.ones(len(u), dtype=torch.bool) if limit is None else (
+            u[:, j].abs() < limit - 1e-6)
+        names = [name for name in ("kp", "kd") if name in family.learned]
+        if keep.sum() < 2 * len(names) or not names:
+            return None
+        columns = {"kp": e[keep, j], "kd": v[keep, j]}
+        design = torch.stack([columns[name] for name in names], 1)
+        target = u[keep, j] - sum(fixed[name][j] * columns[name]
+                                  for name in ("kp", "kd") if name not in names)
+        solution = torch.linalg.lstsq(design, target[:, None]).solution[:, 0]
+        residuals.append(target - design @ solution)
+        for name, value in zip(names, solution):
+            gains.setdefault(name, fixed[name].clone())[j] = value
+    spread = float(torch.cat(residuals).abs().median()) * 1.4826 + 1e-9   # robust std
+    return gains, spread
+
+
+def _explained(family: PidLawFamily, states, actions, gains, tolerance):
+    """Which samples a candidate law explains: within ``tolerance`` of an unsaturated action,
+    or beyond the limit on the side of a saturated one."""
+    n = family.num_joints
+    params = _fixed_parameters(family, states.dtype)
+    params.update(gains)
+    mean = family.action_mean_torch(params, states[:, :n], states[:, n:])
+    ok = (mean - actions).abs() <= tolerance
+    if family.action_limit is not None:
+        limit = family.action_limit
+        upper = actions >= limit - 1e-6
+        lower = actions <= -limit + 1e-6
+        ok = torch.where(upper, mean >= limit - tolerance, ok)
+        ok = torch.where(lower, mean <= -limit + tolerance, ok)
+    return ok.all(-1)
+
+
+def local_law_fit(family: PidLawFamily, states, actions, num_modes: int, settings,
+                  generator: torch.Generator):
+    """K gain dicts, each a law fitted around one of ``init_candidates`` anchors and picked
+    greedily to explain the most demonstrations; None when fewer than K could be fitted."""
+    mean, std = standardisation(states, family.wrap_error)
+    features = (state_features(states, family.wrap_error) - mean) / std
+    anchors = torch.randint(len(states), (settings.init_candidates,), generator=generator)
+    candidates, spreads = [], []
+    for anchor in anchors:
+        d2 = ((features - features[anchor]) ** 2).sum(-1)
+        neighbours = torch.topk(-d2, min(settings.init_neighbours, len(states))).indices
+        fit = _local_gain_fit(family, states, actions, neighbours)
+        if fit is not None:
+            gains, spread = fit
+            candidates.append(gains)
+            spreads.append(spread)
+    if len(candidates) < num_modes:
+        return None
+    tolerance = 3.0 * float(torch.tensor(spreads).median())
+    explained = torch.stack([_explained(family, states, actions, g, tolerance)
+                             for g in candidates])                      # (C, N)
+    covered = torch.zeros(len(states), dtype=torch.bool)
+    chosen = []
+    for _ in range(num_modes):
+        gain = (explained & ~covered).sum(-1)
+        if chosen:
+            gain[chosen] = -1
+        best = int(gain.argmax())
+        chosen.append(best)
+        covered |= explained[best]
+    return [candidates[c] for c in chosen]

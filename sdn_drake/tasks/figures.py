@@ -1,0 +1,223 @@
+"""Every figure the pipelines write, drawn on matplotlib ``Figure`` objects.
+
+Nothing here uses ``pyplot`` or changes matplotlib's backend, so importing sdn-drake never
+touches a notebook's or a script's own plotting set-up; ``Figure.savefig`` renders with Agg.
+"""
+
+import math
+from pathlib import Path
+
+import numpy as np
+from matplotlib.colors import ListedColormap
+from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
+
+from sdn_drake.diagrams.inspection import ToolKinematics, project_to_image
+from sdn_drake.pendulum import state_grid
+from sdn_drake.systems.teacher import MODE_NAMES
+
+MODE_COLOURS = ListedColormap(["#d95f02", "#7570b3", "#1b9e77"])   # pump, spin, balance
+DPI = 110
+
+
+def _save(fig: Figure, path: Path):
+    fig.savefig(path, dpi=DPI)
+
+
+def _mode_map_panel(ax, theta_up, theta_dot, values, title, cmap, vmin, vmax):
+    image = ax.pcolormesh(theta_up, theta_dot, values.reshape(len(theta_dot), len(theta_up)),
+                          cmap=cmap, vmin=vmin, vmax=vmax, shading="auto")
+    ax.set_title(title)
+    ax.set_xlabel(r"$\theta$ from upright (rad)")
+    return image
+
+
+# ------------------------------------------------------------------------------ pendulum
+def controller_response_figure(path, theta_up, theta_dot, teacher_torque, teacher_modes,
+                               sdn_torque, sdn_modes_as_teacher, torque_limit):
+    """The paper's Figure 1: teacher torque, teacher and SDN mode regions, SDN torque.
+
+    ``sdn_modes_as_teacher`` are the SDN's modes mapped to the teacher's indices by the best
+    matching, so that colours correspond.
+    """
+    fig = Figure(figsize=(17, 4), constrained_layout=True)
+    axes = fig.subplots(1, 4)
+    im = _mode_map_panel(axes[0], theta_up, theta_dot, teacher_torque,
+                         "(a) teacher torque (N·m)", "coolwarm", -torque_limit, torque_limit)
+    _mode_map_panel(axes[1], theta_up, theta_dot, teacher_modes, "(b) teacher modes",
+                    MODE_COLOURS, -0.5, 2.5)
+    _mode_map_panel(axes[2], theta_up, theta_dot, sdn_modes_as_teacher,
+                    "(c) SDN modes (matched)", MODE_COLOURS, -0.5, 2.5)
+    _mode_map_panel(axes[3], theta_up, theta_dot, sdn_torque, "(d) SDN torque (N·m)",
+                    "coolwarm", -torque_limit, torque_limit)
+    axes[0].set_ylabel(r"$\dot\theta$ (rad/s)")
+    fig.colorbar(im, ax=[axes[0], axes[3]], shrink=0.8)
+    handles = [Rectangle((0, 0), 1, 1, color=MODE_COLOURS(i)) for i in range(3)]
+    axes[2].legend(handles, MODE_NAMES, loc="upper right", fontsize=8)
+    _save(fig, path)
+
+
+def training_curves_figure(path, histories: dict[int, dict], chosen_seed: int):
+    """NLL, regulariser and temperature per epoch; the chosen seed bold, the others faint."""
+    fig = Figure(figsize=(14, 3.6), constrained_layout=True)
+    axes = fig.subplots(1, 3)
+    for seed, h in histories.items():
+        style = dict(lw=2.0, color="k", label=f"seed {seed} (chosen)") if seed == chosen_seed \
+            else dict(lw=0.8, alpha=0.5, label=f"seed {seed}")
+        axes[0].plot(h["nll"], **style)
+        axes[1].plot(h["regulariser"], **style)
+    axes[2].plot(histories[chosen_seed]["temperature"], color="k")
+    axes[0].set_title("training NLL per sample (nats)")
+    axes[1].set_title("batch cross-entropy regulariser (nats)")
+    axes[2].set_title("Gumbel-softmax temperature")
+    axes[0].legend(fontsize=7, ncol=2)
+    for ax in axes:
+        ax.set_xlabel("epoch")
+    _save(fig, path)
+
+
+def mode_usage_figure(path, mode_usage, mode_labels, colour_index):
+    """Fraction of demonstration states assigned (argmax) to each learned mode, per epoch;
+    ``colour_index[k]`` is the teacher mode matched to learned mode k (colours as Figure 1)."""
+    usage = np.asarray(mode_usage)
+    fig = Figure(figsize=(6, 3.6), constrained_layout=True)
+    ax = fig.subplots()
+    ax.stackplot(np.arange(len(usage)), usage.T, labels=mode_labels,
+                 colors=[MODE_COLOURS(c % 3) for c in colour_index], alpha=0.85)
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("fraction of demonstration states")
+    ax.set_ylim(0, 1)
+    ax.set_title("mode usage per epoch (chosen SDN)")
+    ax.legend(loc="upper right", fontsize=8)
+    _save(fig, path)
+
+
+def certified_regions_figure(path, result: dict, policy):
+    """Every certificate's boundary over the SDN's mode map."""
+    theta_up, theta_dot, grid = state_grid(301)
+    modes = policy.mode(grid).reshape(len(theta_dot), len(theta_up))
+    fig = Figure(figsize=(7, 5), constrained_layout=True)
+    ax = fig.subplots()
+    ax.pcolormesh(theta_up, theta_dot, modes, cmap=MODE_COLOURS, vmin=-0.5, vmax=2.5,
+                  shading="auto", alpha=0.55)
+    for m in result["modes"]:
+        c = m["certificate"]
+        if c is None:
+            continue
+        boundary = np.array(c["boundary"])
+        boundary = np.vstack([boundary, boundary[:1]])
+        theta = np.mod(boundary[:, 0], 2 * math.pi) - math.pi
+        speed = boundary[:, 1].copy()
+        jumps = np.flatnonzero(np.abs(np.diff(theta)) > math.pi) + 1   # the curve wraps at +-pi
+        theta, speed = np.insert(theta, jumps, np.nan), np.insert(speed, jumps, np.nan)
+        ax.plot(theta, speed, "k-", lw=2, label=f"mode {m['mode']} certificate "
+                                                 f"({c['equilibrium']})")
+    ax.set_xlabel(r"$\theta$ from upright (rad)")
+    ax.set_ylabel(r"$\dot\theta$ (rad/s)")
+    ax.set_title("certified regions of attraction over the SDN's mode map")
+    handles, labels = ax.get_legend_handles_labels()
+    for k in range(policy.num_modes):
+        handles.append(Rectangle((0, 0), 1, 1, color=MODE_COLOURS(k % 3), alpha=0.55))
+        labels.append(f"SDN picks mode {k}")
+    ax.legend(handles, labels, loc="upper right", fontsize=8)
+    _save(fig, path)
+
+
+def eigenvalue_figure(path, result: dict):
+    """Closed-loop eigenvalues of each mode at each of its equilibria."""
+    fig = Figure(figsize=(6, 4.5), constrained_layout=True)
+    ax = fig.subplots()
+    markers = {"upright": "o", "hanging": "s"}
+    for m in result["modes"]:
+        for eq in m["equilibria"]:
+            e = np.array(eq["eigenvalues"])
+            ax.scatter(e[:, 0], e[:, 1], marker=markers[eq["name"]], s=50,
+                       label=f"mode {m['mode']} at {eq['name']}")
+    ax.axvline(0, color="k", lw=0.8)
+    ax.set_xlabel("real part (1/s)")
+    ax.set_ylabel("imaginary part (1/s)")
+    ax.set_title("closed-loop eigenvalues of each mode at its equilibria")
+    ax.legend(fontsize=7)
+    _save(fig, path)
+
+
+# ------------------------------------------------------------------------------ inspection
+def switching_sequence_figure(path, sdn, mdn, test_images, teacher_modes):
+    """The paper's Figure 5: SDN switch probabilities and MDN mixture weights along the test
+    sequence, with the teacher's goal."""
+    fig = Figure(figsize=(10, 6), constrained_layout=True)
+    axes = fig.subplots(3, 1, sharex=True)
+    for ax, policy, title in ((axes[0], sdn, "SDN switch probabilities"),
+                              (axes[1], mdn, "MDN mixture weights")):
+        p = policy.switch_probabilities(test_images)
+        ax.stackplot(np.arange(len(p)), p.T)
+        ax.set_ylabel("weight")
+        ax.set_title(title)
+    axes[2].step(np.arange(len(test_images)), teacher_modes, where="post", color="k")
+    axes[2].set_ylabel("teacher goal")
+    axes[2].set_xlabel("test frame")
+    _save(fig, path)
+
+
+def goals_in_image_figure(path, image, true_goals, learned_goals, spec):
+    """The paper's Figure 4: true and learned goals (tool point) in the head camera."""
+    fk = ToolKinematics()
+    fig = Figure(figsize=(5, 5), constrained_layout=True)
+    ax = fig.subplots()
+    ax.imshow(image)
+    true_px = project_to_image(fk(true_goals), spec)
+    learned_px = project_to_image(fk(learned_goals), spec)
+    ax.scatter(true_px[:, 0], true_px[:, 1], s=120, facecolors="none", edgecolors="w",
+               linewidths=2, label="true goals")
+    ax.scatter(learned_px[:, 0], learned_px[:, 1], s=25, c="k", label="SDN goals")
+    ax.legend(loc="lower left", fontsize=8)
+    ax.set_title("identified goals (tool point) in the head camera")
+    ax.axis("off")
+    _save(fig, path)
+
+
+def rollouts_in_image_figure(path, sdn, test_images, test_states, spec, steps: int = 30):
+    """The paper's Figure 6: rollouts of the computed-torque PD loop (q'' = u) towards the
+    goal the SDN predicts from each test frame, projected into the image (tool point)."""
+    fk = ToolKinematics()
+    fig = Figure(figsize=(5, 5), constrained_layout=True)
+    ax = fig.subplots()
+    ax.imshow(test_images[0])
+    n = sdn.num_joints
+    step = max(1, len(test_images) // 24)
+    for i in range(0, len(test_images), step):
+        q, v = test_states[i, :n].copy(), test_states[i, n:].copy()
+        law = sdn.family.unpack(sdn.law_parameters(test_images[i]))
+        path_q = []
+        for _ in range(steps):
+            u = sdn.family.action(law, q, v)
+            v = v + spec.control_period * u
+            q = q + spec.control_period * v
+            path_q.append(q.copy())
+        px = project_to_image(fk(np.array(path_q)), spec)
+        ax.plot(px[:, 0], px[:, 1], "-", lw=1)
+    ax.set_title("rollouts from predicted goals (tool point)")
+    ax.axis("off")
+    _save(fig, path)
+
+
+# ------------------------------------------------------------------------------ sweep
+def sweep_kde_figure(path, groups: dict[str, list[dict]], kde_grid, log_kde):
+    """The paper's Figure 3: density of log per-frame RMSE per setting, one panel per batch
+    size."""
+    batches = sorted({results[0]["setting"]["batch_size"] for results in groups.values()})
+    fig = Figure(figsize=(4 * max(len(batches), 1), 3.5), constrained_layout=True)
+    axes = np.atleast_1d(fig.subplots(1, max(len(batches), 1), sharey=True))
+    for ax, batch in zip(axes, batches):
+        for name, results in groups.items():
+            if results[0]["setting"]["batch_size"] != batch:
+                continue
+            values = np.log10(np.concatenate([r["rmse_deg_per_frame"] for r in results]) + 1e-3)
+            ax.plot(kde_grid, log_kde(values), label=name.split("_", 1)[1])
+        ax.set_title(f"batch size {batch}")
+        ax.set_xlabel("log10(per-frame RMSE in deg + 0.001)")
+        ax.set_yscale("log")
+        ax.set_ylim(1e-4, 10)
+    axes[0].set_ylabel("density (log scale)")
+    axes[0].legend(fontsize=7)
+    _save(fig, path)

@@ -1,0 +1,272 @@
+"""Every markdown report, rendered in one place from the pipelines' typed results.
+
+Physical numbers come from the specs (``GYM_PENDULUM``), never retyped here.
+"""
+
+from sdn_drake.pendulum import GYM_PENDULUM
+
+PAPER_TABLE_1 = {"teacher": (-0.812, 0.514), "sdn": (-0.857, 0.621), "fc": (-0.850, 0.538)}
+PAPER_TABLE_2 = {"sdn": 0.8, "cnn": 1.47, "mdn": 3.95}
+GOAL_RECOVERED_DEG = 2.0
+
+
+def _footer(m: dict) -> str:
+    p = m["provenance"]
+    return ("\n---\n\nMade by sdn-drake " + f"{p['sdn_drake']} (commit {p['commit'] or 'unknown'}) "
+            f"with drake {p['drake']}, torch {p['torch']}, numpy {p['numpy']}, Python "
+            f"{p['python']} on {p['processor']}; the full config is in `metrics.json`.\n")
+
+
+def pendulum_report(result, config) -> str:
+    """report.md of the pendulum pipeline, from its PendulumResult and config."""
+    m = result.to_dict()
+    c = m["controllers"]
+    t = m["targets"]
+    limit = GYM_PENDULUM.torque_limit
+    lines = ["# Pendulum: hybrid controller identification with a switching density network", "",
+             f"Made by `sdn-drake pendulum` (seed {config.seed}, {config.num_seeds} SDN restarts, "
+             f"{m['demonstrations']['samples']} demonstration pairs, "
+             f"{config.eval_episodes} closed-loop episodes of "
+             f"{GYM_PENDULUM.episode_steps} steps per controller).", "",
+             "## Table 1: mean per-step reward in Drake closed loop", "",
+             "| controller | this run | paper |", "|---|---|---|"]
+    names = {"teacher": "hybrid controller (teacher)", "sdn": "SDN PID (chosen by likelihood)",
+             "fc": "fully connected", "mdn": "mixture density network"}
+    for key, label in names.items():
+        paper = PAPER_TABLE_1.get(key)
+        paper_text = f"{paper[0]:.3f} ± {paper[1]:.3f}" if paper else "–"
+        lines.append(f"| {label} | {c[key]['mean_reward']:.3f} ± {c[key]['std_reward']:.3f} | "
+                     f"{paper_text} |")
+    gap = (c["sdn"]["mean_reward"] - c["teacher"]["mean_reward"]) / abs(
+        c["teacher"]["mean_reward"]) * 100
+    lines += ["", f"The chosen SDN is {abs(gap):.1f}% {'worse' if gap < 0 else 'better'} than "
+              f"the teacher (paper: 5.5% worse). ± is the standard deviation over episodes.", "",
+              "## Learned laws of the chosen SDN beside the teacher's", "",
+              "u = kp·wrap(θ − π) + kd·θ̇ (θ from hanging down, so θ − π is the upright error), "
+              f"then saturated at ±{limit:g} N·m; noise is the standard deviation of the demonstrator's "
+              "action noise (N·m).", "",
+              "| learned mode | matched teacher mode | kp | kd | noise | teacher kp | teacher kd "
+              "| teacher noise |", "|---|---|---|---|---|---|---|---|"]
+    for r in m["learned_modes"]:
+        lines.append(f"| {r['mode']} | {r['teacher_mode']} | {r['kp']:.3f} | {r['kd']:.3f} | "
+                     f"{r['noise']:.3f} | {r['teacher_kp']} | {r['teacher_kd']} | "
+                     f"{r['teacher_noise']:.3f} |")
+    lines += ["", "## Every restart", "",
+              "| seed | mean reward | mode agreement | gain error | training NLL | seconds | "
+              "chosen |", "|---|---|---|---|---|---|---|"]
+    for r in m["sdn_seeds"]:
+        lines.append(f"| {r['seed']} | {r['mean_reward']:.3f} | {r['mode_agreement']:.3f} | "
+                     f"{r['gain_rel_error']:.3f} | {r['training_nll']:.4f} | "
+                     f"{r['training_seconds']:.1f} | {'yes' if r['chosen'] else ''} |")
+    lines += ["", "Mode agreement is over the demonstration states after the best permutation of "
+              "mode indices; gain error is the largest over matched modes of "
+              "‖K_learned − K_teacher‖ / ‖K_teacher‖ with K = [kp, kd]. The teacher's modes are "
+              "used for these columns only, never in training or in choosing the restart.", "",
+              "## Targets", "",
+              f"- teacher at least as good as the paper's (−0.812): "
+              f"{'met' if t['teacher_at_least_paper'] else 'NOT met'} "
+              f"({c['teacher']['mean_reward']:.3f})",
+              f"- restarts within 3% of the teacher's reward, agreement ≥ 95% and gain error ≤ 10%:"
+              f" {t['seeds_meeting_all']} of {t['seeds_total']} (target: 9 of 10); within 3% "
+              f"reward alone: {t['seeds_within_3pct_reward']}",
+              f"- chosen SDN beats the FC baseline: {'yes' if t['chosen_sdn_beats_fc'] else 'no'}",
+              "", "## How the problem was set up, and why", "",
+              f"- **Teacher.** pump u = +{config.teacher.pump_kd:g} θ̇, spin u = "
+              f"−{config.teacher.spin_kd:g} θ̇, balance u = {config.teacher.balance_kp:g} e "
+              f"{config.teacher.balance_kd:+g} θ̇, balance used within "
+              f"{config.teacher.balance_angle:g} rad of upright *where the balance law does not "
+              "saturate*, else pump "
+              "below the upright energy and spin above it. The spin gain is small so spin rarely "
+              "saturates; balance is never saturated by construction; pump saturates at high "
+              "speed but not around every swing's turning points. Every law's gains are visible "
+              "in the data (saturated fractions per mode: "
+              + ", ".join(f"{k} {v:.0%}" for k, v in
+                          m["demonstrations"]["saturated_fraction"].items()) + ").",
+              f"- **Demonstrations.** {m['demonstrations']['episodes']} episodes of "
+              f"{config.demo_episode_steps} steps from angles uniform on the circle and speeds in "
+              f"±{config.demo_start_speed} rad/s, with {config.action_noise} N·m Gaussian action "
+              "noise (persistent excitation: 10 s episodes from gymnasium's start states would be "
+              "89% balancing at rest, where the data say nothing about the gains). Mode "
+              "fractions: " + ", ".join(f"{k} {v:.0%}" for k, v in
+                                        m["demonstrations"]["mode_fractions"].items()) + ".",
+              "- **Likelihood.** Saturated actions are censored observations "
+              f"(log Φ((μ − {limit:g})/σ)), so saturated samples keep a gradient.",
+              f"- **Switch.** Gumbel-softmax, temperature {config.sdn.temperature.start} → "
+              f"{config.sdn.temperature.end} over {config.sdn.epochs} epochs, relaxation "
+              f"'{config.sdn.relaxation}' (the soft switch blends the modes' likelihoods, "
+              "not their parameters), batch cross-entropy regulariser weight "
+              f"{config.sdn.regulariser_weight}.",
+              "- **Restart choice.** The restart with the lowest marginal negative "
+              "log-likelihood of the demonstrations under the softmax switch "
+              "(−log Σₖ pₖ p(u | law k); no labels).", "",
+              "## Stability of every learned mode (Drake)", "",
+              "From `stability/stability.md` (also `sdn-drake analyse sdn.npz --out DIR`): each "
+              "mode's law held fixed in closed loop, equilibria by Drake's MathematicalProgram, "
+              "`Linearize`, and `RegionOfAttraction` certificates.", "",
+              "| mode | matched teacher mode | energy | equilibria | certificate (area rad²/s, "
+              "boundary states converging: continuous / 20 Hz) |", "|---|---|---|---|---|"]
+    for s_mode, row in zip(m["stability"]["modes"], m["learned_modes"]):
+        eq = ", ".join(f"{k}: {v}" for k, v in s_mode["equilibria"].items()) or "none"
+        c = s_mode["certified"]
+        cert = "–" if c is None else (
+            f"{c['equilibrium']}, {c['area']:.2f}, "
+            f"{c['boundary_converged']['converged_continuous']:.0%} / "
+            f"{c['boundary_converged']['converged_sampled_20hz']:.0%}")
+        lines.append(f"| {s_mode['mode']} | {row['teacher_mode']} | {s_mode['energy']} | {eq} | "
+                     f"{cert} |")
+    sc = m["stability"]["sequential_composition"]
+    if sc is None:
+        lines += ["", "No mode has a certified upright equilibrium: no balance funnel."]
+    else:
+        def pct(x):
+            return "–" if x is None else f"{x:.0%}"
+        lines += ["", f"Sequential composition: {pct(sc['grid_balance_inside'])} "
+                  "of the grid states where the SDN picks balance lie inside the balance "
+                  f"certificate; over {sc['swing_up_episodes']} SDN swing-ups, "
+                  f"{pct(sc['switches_inside'])} of the "
+                  f"{sc['switches_into_balance']} switches into balance land inside it, "
+                  f"{pct(sc['switches_reaching'])} reach it before leaving balance, and "
+                  f"{pct(sc['episodes_balanced'])} of episodes end balanced."]
+    lines += ["",
+              "## Figures", "",
+              "- `controller_response.png`: (a) teacher torque over (θ, θ̇), (b) teacher and (c) "
+              "SDN mode regions, (d) SDN torque (the paper's Figure 1).",
+              "- `training_curves.png`: NLL, regulariser and temperature per epoch.",
+              "- `mode_usage.png`: share of demonstration states per learned mode per epoch.",
+              "- `stability/certified_regions.png`, `stability/eigenvalues.png`: certificates "
+              "over the SDN's mode map; eigenvalues per mode.", "",
+              "## Time", "",
+              ", ".join(f"{k.replace('_s', '')} {v:.0f} s" for k, v in m["timings"].items()), ""]
+    if config.num_samples < 10_000 or config.sdn.epochs < 300:
+        lines[2:2] = ["**Quick settings**: a smoke test of every stage. These settings are too small "
+                      "to identify the laws; read the numbers below as such.", ""]
+    return "\n".join(lines) + _footer(m)
+
+
+def inspection_report(result, config) -> str:
+    """report.md of the inspection pipeline, from its InspectionResult and config."""
+    m = result.to_dict()
+    r = m["rmse_deg"]
+    lines = ["# Inspection: identifying reaching goals from images", "",
+             f"Made by `sdn-drake inspection` (seed {config.seed}, {config.num_seeds} SDN "
+             f"restarts, {m['data']['frames']} frames of {m['data']['image_size']}×"
+             f"{m['data']['image_size']} RGB rendered by Drake's VTK engine at "
+             f"{m['data']['render_fps']:.0f} frames/s; first half for training, second for "
+             "testing, split in time).", "",
+             "## Table 2: per-frame goal RMSE on the test half (degrees)", "",
+             "| model | this run | paper |", "|---|---|---|"]
+    for key in ("sdn", "cnn", "mdn"):
+        lines.append(f"| {key.upper()} | {r[key]:.3f} | {PAPER_TABLE_2[key]} |")
+    cl = m["closed_loop"]
+    lines += ["", f"Goals recovered by the chosen SDN (within {GOAL_RECOVERED_DEG}° of a distinct "
+              f"true goal): {m['goals_recovered']} of {m['num_goals']}; restarts recovering all: "
+              f"{m['seeds_recovering_all_goals']} of {len(m['sdn_seeds'])}.", "",
+              "| seed | RMSE (deg) | goals recovered | training NLL | seconds | chosen |",
+              "|---|---|---|---|---|---|"]
+    for s in m["sdn_seeds"]:
+        lines.append(f"| {s['seed']} | {s['rmse_deg']:.3f} | {s['goals_recovered']} | "
+                     f"{s['training_nll']:.4f} | {s['training_seconds']:.0f} | "
+                     f"{'yes' if s['chosen'] else ''} |")
+    lines += ["", "## Closed loop from images", "",
+              f"The arm driven only by `SdnController` (camera image + joint state) for "
+              f"{cl['frames']} frames ({cl['tours_simulated']} tours' worth) reached "
+              f"{cl['goals_reached_in_order']} goals of the tour in order (tolerance "
+              f"{cl['tolerance']} rad on every joint); goals reached in sequence: "
+              f"{cl['reached_sequence']}.", "",
+              "## Per-goal stability (Drake)", "",
+              "Each learned goal's closed loop (arm with gravity, Drake's InverseDynamics, the PD "
+              "law) linearised with `Linearize` at (goal, 0): "
+              + "; ".join(f"mode {g['mode']}: {g['verdict']} (largest real part "
+                          f"{g['max_real_eigenvalue']:.3f} 1/s)" for g in m["goal_stability"])
+              + ".", "",
+              "## Figures", "",
+              "- `switching_sequence.png`: SDN switch probabilities and MDN mixture weights along "
+              "the test sequence, with the teacher's goal (the paper's Figure 5).",
+              "- `goals_in_image.png`: identified goals projected into the camera (Figure 4).",
+              "- `rollouts_in_image.png`: PD rollouts towards predicted goals (Figure 6).", "",
+              "## Time", "", ", ".join(f"{k.replace('_s', '')} {v:.0f} s"
+                                       for k, v in m["timings"].items()), ""]
+    return "\n".join(lines) + _footer(m)
+
+
+def stability_report(result: dict) -> str:
+    """stability.md from the dict of stability.json."""
+    lines = ["# Per-mode stability of the learned laws (Drake)", "",
+             f"Checkpoint: `{result['checkpoint']}`. Each mode's PD law is held fixed in closed "
+             "loop with the pendulum (Drake primitives: AffineSystem, Saturation, PendulumPlant); "
+             "equilibria are found by Drake's MathematicalProgram on the AutoDiff diagram and "
+             "linearised with `Linearize`.", "",
+             "| mode | kp | kd | energy | equilibrium | θ* (rad, 0 = hanging) | eigenvalues | "
+             "verdict |", "|---|---|---|---|---|---|---|---|"]
+    for m in result["modes"]:
+        p = m["parameters"]
+        for i, eq in enumerate(m["equilibria"] or [None]):
+            head = (f"| {m['mode']} | {p['kp']:.3f} | {p['kd']:.3f} | {m['energy']['effect']} "
+                    if i == 0 else "| | | | ")
+            if eq is None:
+                lines.append(head + "| none found | | | |")
+                continue
+            eig = ", ".join(f"{re:.3f}{im:+.3f}i" for re, im in eq["eigenvalues"])
+            sat = " (torque saturated there)" if eq["saturated"] else ""
+            lines.append(head + f"| {eq['name']}{sat} | {eq['state'][0]:.4f} | {eig} | "
+                         f"{eq['verdict']} |")
+    lines += ["", "## Region-of-attraction certificates", ""]
+    for m in result["modes"]:
+        c = m["certificate"]
+        if c is None:
+            lines.append(f"- mode {m['mode']}: no certificate (no stable, unsaturated "
+                         "equilibrium).")
+            continue
+        chk = c["check"]
+        lines.append(f"- mode {m['mode']} about {c['equilibrium']}: V(d, w) ≤ {c['level']:.4f}, "
+                     f"area {c['area']:.3f} rad²/s (level limited by {c['level_limited_by']}); "
+                     f"{c['approximation']}. Boundary check ({chk['boundary_samples']} states, "
+                     f"{chk['duration_s']:.0f} s): {chk['converged_continuous']:.0%} converge in "
+                     f"the true continuous loop, {chk['converged_sampled_20hz']:.0%} with the "
+                     "20 Hz zero-order hold.")
+        lines.append(f"  V = `{c['polynomial']}`")
+    sc = result["sequential_composition"]
+    lines += ["", "## Sequential composition", ""]
+    if sc is None:
+        lines.append("No mode has a certified upright equilibrium, so there is no balance funnel "
+                     "to compose with.")
+    else:
+        lines += [f"- Balance mode (found without labels: the mode with a certified stable upright "
+                  f"equilibrium): {sc['balance_mode']}.",
+                  f"- Grid states where the SDN picks balance that lie inside its certificate: "
+                  f"{_pct(sc['grid_balance_inside'])}; certified states where the "
+                  f"SDN picks balance: {_pct(sc['grid_inside_picked_balance'])}.",
+                  f"- Swing-ups ({sc['swing_up_episodes']} SDN closed loops): "
+                  f"{sc['switches_into_balance']} switches into balance, "
+                  f"{_pct(sc['switches_inside'])} of them inside the certificate, "
+                  f"{_pct(sc['switches_reaching'])} reaching it before leaving balance; "
+                  f"{_pct(sc['episodes_balanced'])} of episodes end balanced."]
+    lq = result["lqr_comparison"]
+    lines += ["", "## Balance gains beside Drake's LQR", "", f"{lq['note']}.", "",
+              "| law | gains [kp, kd] | closed-loop eigenvalues at upright |", "|---|---|---|"]
+    for name in ("lqr", "teacher", "learned"):
+        if name in lq:
+            eig = ", ".join(f"{re:.3f}{im:+.3f}i" for re, im in lq[name]["eigenvalues"])
+            gains = ", ".join(f"{g:.3f}" for g in lq[name]["gains"])
+            lines.append(f"| {name} | [{gains}] | {eig} |")
+    return "\n".join(lines) + "\n"
+
+
+def _pct(x):
+    return "–" if x is None else f"{x:.1%}"
+
+
+def _pct(x):
+    return "–" if x is None else f"{x:.1%}"
+
+
+def sweep_report(rows: list[dict]) -> str:
+    """sweep.md from the sweep's summary rows."""
+    lines = ["# Ablation: batch size × temperature annealing × cross-entropy regulariser", "",
+             "| setting | runs | median RMSE (deg) | mean RMSE (deg) | runs recovering all goals "
+             "| s per run |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['setting']} | {r['runs']} | {r['rmse_deg_median']:.3f} | "
+                     f"{r['rmse_deg_mean']:.3f} | {r['all_goals_recovered']} | "
+                     f"{r['seconds_mean']:.0f} |")
+    return "\n".join(lines) + "\n"
