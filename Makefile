@@ -8,6 +8,17 @@ OUT ?= out/pendulum
 .PHONY: demo test bench inspection sweep install clean
 
 $(STAMP): pyproject.toml constraints.txt
+	@# The browser test (tests/test_browser.py) needs Debian's chromium + chromedriver; nothing
+	@# downloads a browser at run time. Installed here when missing and root, else a warning.
+	@if ! { command -v chromium && command -v chromedriver; } >/dev/null 2>&1; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq \
+	      chromium chromium-driver; \
+	  else \
+	    echo "warning: chromium/chromedriver missing; as root: apt-get install -y chromium" \
+	      "chromium-driver (tests/test_browser.py fails without them)" >&2; \
+	  fi; \
+	fi
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -c constraints.txt -e ".[test]"
