@@ -1,0 +1,14 @@
+"""Seeing it move: Meshcat replays (standalone HTML), GIF animations and the HTML report.
+
+Every function takes plain arrays, :class:`~sdn_drake.diagrams.Rollout` records and paths, and
+writes one file. :mod:`sdn_drake.viz.browser` (headless Chromium checks) needs the ``test`` extra
+and is imported on its own.
+"""
+
+from sdn_drake.viz.animation import ModeMap, write_camera_gif, write_pendulum_gif
+from sdn_drake.viz.html import markdown_to_html, write_html_report
+from sdn_drake.viz.replay import record_static_html, write_arm_replay, write_pendulum_replay
+
+__all__ = ["ModeMap", "write_camera_gif", "write_pendulum_gif", "markdown_to_html",
+           "write_html_report", "record_static_html", "write_arm_replay",
+           "write_pendulum_replay"]

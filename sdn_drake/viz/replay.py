@@ -1,0 +1,387 @@
+"""Meshcat replays saved as standalone HTML files (the viewer inlined: no server, no network).
+
+Each writer starts a Meshcat server on an ephemeral localhost port only while it records
+(``Meshcat.StartRecording`` ... ``PublishRecording``), takes ``Meshcat.StaticHtml()`` and releases
+the server before it returns, so nothing stays open and it works headless. The file opens in any
+browser from the file system; the animation plays on load and loops (Meshcat's "Animations"
+panel, top right, pauses and scrubs it).
+
+- :func:`write_pendulum_replay`: several pendulum episodes side by side (teacher and SDN from the
+  same start, say), the rod coloured by the active mode at each time, a torque bar under each
+  pendulum and a live text readout (time, mode, torque) above the scene.
+- :func:`write_arm_replay`: the PR2-style inspection arm and its table replaying a joint
+  trajectory with Drake's ``MeshcatVisualizer``, the active goal (the tool position of the active
+  goal configuration) as a marker, and the head camera's viewing frustum.
+"""
+
+from __future__ import annotations
+
+import gc
+import html
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib.colors import to_hex, to_rgb
+from pydrake.geometry import (Box, Cylinder, Meshcat, MeshcatParams, MeshcatVisualizer,
+                              MeshcatVisualizerParams, Rgba, Role, Sphere)
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+from pydrake.systems.framework import DiagramBuilder
+
+from sdn_drake.diagrams.inspection import (DEFAULT_INSPECTION, JOINT_NAMES, InspectionSpec,
+                                           ToolKinematics, _add_scene_geometry, _camera_pose,
+                                           load_arm)
+from sdn_drake.diagrams.pendulum import Rollout
+from sdn_drake.pendulum import GYM_PENDULUM
+
+PENDULUM_SPACING = 2.6      # m between neighbouring pendulums' pivots (rod 1 m: no overlap)
+ROD_RADIUS = 0.035          # m
+BOB_RADIUS = 0.09           # m
+TORQUE_BAR_HALF_WIDTH = 1.0  # m of bar at the torque limit
+TORQUE_BAR_HEIGHT = -1.45   # m, below the hanging bob
+
+
+def record_static_html(draw, *args) -> str:
+    """Runs ``draw(meshcat, *args)`` on a fresh Meshcat server and returns its ``StaticHtml()``.
+
+    The server listens on an ephemeral localhost port only during the call and is released
+    before this returns (even on error), so no port stays open; ``draw`` must not keep
+    references to the Meshcat (or to a diagram holding it) after it returns.
+    """
+    params = MeshcatParams()
+    params.host = "localhost"
+    params.port = 0               # ephemeral: never collides with a user's Meshcat on 7000
+    params.show_stats_plot = False
+    meshcat = Meshcat(params)
+    try:
+        draw(meshcat, *args)
+        return meshcat.StaticHtml()
+    finally:
+        del meshcat
+        gc.collect()              # pybind11 keep-alives can hold the last reference a while
+
+
+def _rgba(colour, alpha: float = 1.0) -> Rgba:
+    r, g, b = to_rgb(colour)
+    return Rgba(r, g, b, alpha)
+
+
+def _check_times(times, name: str) -> np.ndarray:
+    times = np.asarray(times, dtype=float)
+    if times.ndim != 1 or len(times) < 2:
+        raise ValueError(f"{name} must have shape (T,) with T >= 2 (s), got {times.shape}")
+    if not np.all(np.isfinite(times)) or np.any(np.diff(times) <= 0) or times[0] < 0:
+        raise ValueError(f"{name} must be finite, >= 0 and strictly increasing (s)")
+    return times
+
+
+def _check_modes(modes, count: int, num_modes: int, name: str) -> np.ndarray:
+    modes = np.asarray(modes)
+    if modes.shape != (count,):
+        raise ValueError(f"{name} must have shape ({count},), got {modes.shape}")
+    if not np.all(np.equal(np.mod(modes, 1), 0)) or np.any(modes < 0) or np.any(
+            modes >= num_modes):
+        raise ValueError(f"{name} must be integers in [0, {num_modes}) (one per mode name)")
+    return modes.astype(int)
+
+
+def _frame_rate(times_list) -> float:
+    """Frames per second of the recording: the finest sampling among the episodes."""
+    return float(1.0 / min(np.min(np.diff(t)) for t in times_list))
+
+
+def _inject_overlay(page: str, overlay_html: str) -> str:
+    """Adds ``overlay_html`` (a fixed-position panel and its script) before ``</body>``."""
+    marker = page.rfind("</body>")
+    if marker < 0:
+        raise RuntimeError("Meshcat's StaticHtml has no </body>: cannot add the overlay")
+    return page[:marker] + overlay_html + page[marker:]
+
+
+def _write_html(path, page: str) -> Path:
+    path = Path(path)
+    if path.suffix != ".html":
+        raise ValueError(f"replay path must end in .html, got {path}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.partial")
+    tmp.write_text(page, encoding="utf-8")
+    tmp.replace(path)
+    return path
+
+
+_OVERLAY_STYLE = ("position:fixed;left:8px;top:8px;z-index:10;padding:6px 10px;"
+                  "background:rgba(255,255,255,0.88);border-radius:4px;"
+                  "font:13px/1.35 system-ui,sans-serif;color:#222;pointer-events:none")
+
+
+def _pendulum_overlay(title: str, labels, mode_names, colours, episodes, limit,
+                      label_height: float) -> str:
+    """The legend, the clock and one live label per pendulum (its name, mode and torque), as
+    HTML + JS.
+
+    The labels follow Meshcat's animation clock (``viewer.animator``), so they stay in step when
+    the user pauses or scrubs, and are placed over each pivot by projecting the point
+    (x_i, 0, ``label_height``) m with the viewer's camera, so they follow orbiting and zooming.
+    """
+    hexes = [to_hex(col) for col in colours]
+    legend = " ".join(f'<span style="color:{h}">&#9632;</span> {html.escape(n)}'
+                      for n, h in zip(mode_names, hexes))
+    data = {"labels": [html.escape(x) for x in labels],
+            "modeNames": [html.escape(x) for x in mode_names], "colours": hexes,
+            "anchor": [[i * PENDULUM_SPACING, 0.0, label_height] for i in range(len(episodes))],
+            "episodes": [{"t": np.round(e.times, 4).tolist(), "m": e.modes.astype(int).tolist(),
+                          "u": np.round(e.actions, 3).tolist()} for e in episodes]}
+    return f"""
+<div id="sdn-overlay" style="{_OVERLAY_STYLE}">
+<b>{html.escape(title)}</b> &mdash; <span id="sdn-clock">t = 0.00 s</span><br>
+rod colour = active mode: {legend}<br>
+bar under each pendulum = torque (half width = {limit:g} N&middot;m)</div>
+<script>
+(function () {{
+  const data = {json.dumps(data)};
+  const tags = data.labels.map(function (label) {{
+    const tag = document.createElement("div");
+    tag.className = "sdn-label";
+    tag.style.cssText = "position:fixed;z-index:10;transform:translate(-50%,-100%);" +
+      "text-align:center;white-space:nowrap;pointer-events:none;" +
+      "font:14px/1.3 system-ui,sans-serif;color:#222";
+    document.body.appendChild(tag);
+    return tag;
+  }});
+  function index(times, t) {{
+    let k = 0;
+    while (k + 1 < times.length && times[k + 1] <= t + 1e-9) k++;
+    return k;
+  }}
+  function apply(m, v, rows) {{   // rows of the column-major 4x4 m times [v, 1]
+    return rows.map(r => m[r] * v[0] + m[4 + r] * v[1] + m[8 + r] * v[2] + m[12 + r]);
+  }}
+  function project(p) {{   // Drake world point (m) -> page pixels, through the viewer's camera
+    const v = window.viewer, c = v.camera;
+    const eye = apply(c.matrixWorldInverse.elements, apply(v.scene.matrixWorld.elements, p,
+                                                            [0, 1, 2]), [0, 1, 2]);
+    const x = apply(c.projectionMatrix.elements, eye, [0, 1, 3]);
+    const rect = v.renderer.domElement.getBoundingClientRect();
+    return [rect.left + (x[0] / x[2] + 1) / 2 * rect.width,
+            rect.top + (1 - x[1] / x[2]) / 2 * rect.height];
+  }}
+  function update() {{
+    const v = window.viewer, animator = v && v.animator;
+    const t = animator && animator.actions.length ? animator.actions[0].time : 0;
+    document.getElementById("sdn-clock").textContent = "t = " + t.toFixed(2) + " s";
+    data.episodes.forEach(function (e, i) {{
+      const k = index(e.t, t), m = e.m[k], xy = project(data.anchor[i]);
+      tags[i].style.left = xy[0] + "px";
+      tags[i].style.top = xy[1] + "px";
+      tags[i].innerHTML = "<b>" + data.labels[i] + "</b><br><span style=\\"color:" +
+        data.colours[m] + "\\">" + data.modeNames[m] + "</span>, u = " +
+        (e.u[k] >= 0 ? "+" : "&minus;") + Math.abs(e.u[k]).toFixed(2) + " N&middot;m";
+    }});
+    requestAnimationFrame(update);
+  }}
+  requestAnimationFrame(update);
+}})();
+</script>
+"""
+
+
+def _draw_pendulums(meshcat: Meshcat, episodes: list[Rollout], colours: list[Rgba],
+                    torque_limit: float, rod_length: float, fps: float):
+    """Builds the pendulum scene in ``meshcat`` and records the episodes into its animation."""
+    # Look along +y at the row from far enough that it fits a window of aspect >= 1.3 with
+    # Meshcat's 75 degree vertical field of view; white background, no grid.
+    half_width = PENDULUM_SPACING * (len(episodes) - 1) / 2 + TORQUE_BAR_HALF_WIDTH + 0.3
+    bottom, top = TORQUE_BAR_HEIGHT - 0.3, rod_length + 0.9
+    tan_half = math.tan(math.radians(75.0) / 2)
+    distance = max(half_width / (1.3 * tan_half), (top - bottom) / 2 / tan_half)
+    centre = np.array([PENDULUM_SPACING * (len(episodes) - 1) / 2, 0.0, (top + bottom) / 2])
+    meshcat.SetCameraPose(centre - [0.0, distance, 0.0], centre)
+    for path in ("/Grid", "/Axes", "/Background"):
+        meshcat.SetProperty(path, "visible", False)
+    for i, e in enumerate(episodes):
+        root = f"/pendulums/{i}"
+        meshcat.SetTransform(root, RigidTransform([i * PENDULUM_SPACING, 0.0, 0.0]))
+        meshcat.SetObject(f"{root}/pivot", Sphere(0.05), Rgba(0.2, 0.2, 0.2, 1))
+        for k, colour in enumerate(colours):
+            meshcat.SetObject(f"{root}/arm/mode{k}/rod", Cylinder(ROD_RADIUS, rod_length),
+                              colour)
+            meshcat.SetTransform(f"{root}/arm/mode{k}/rod",
+                                 RigidTransform([0.0, 0.0, -rod_length / 2]))
+            meshcat.SetObject(f"{root}/arm/mode{k}/bob", Sphere(BOB_RADIUS), colour)
+            meshcat.SetTransform(f"{root}/arm/mode{k}/bob",
+                                 RigidTransform([0.0, 0.0, -rod_length]))
+        bar = f"{root}/torque"
+        meshcat.SetTransform(bar, RigidTransform([0.0, 0.0, TORQUE_BAR_HEIGHT]))
+        meshcat.SetObject(f"{bar}/track", Box(2 * TORQUE_BAR_HALF_WIDTH, 0.02, 0.03),
+                          Rgba(0.6, 0.6, 0.6, 1))
+        meshcat.SetObject(f"{bar}/zero", Box(0.015, 0.02, 0.16), Rgba(0.2, 0.2, 0.2, 1))
+        # A unit-long box whose left end is at the bar node: scaling the node along x by
+        # u / limit (negative to the left) draws the torque.
+        meshcat.SetObject(f"{bar}/value/box", Box(1.0, 0.03, 0.1), Rgba(0.15, 0.15, 0.15, 1))
+        meshcat.SetTransform(f"{bar}/value/box", RigidTransform([0.5, 0.0, 0.0]))
+
+    meshcat.StartRecording(fps, False)
+    for i, e in enumerate(episodes):
+        root = f"/pendulums/{i}"
+        for t, (theta, _), mode, u in zip(e.times, e.states, e.modes, e.actions):
+            meshcat.SetTransform(f"{root}/arm",
+                                 RigidTransform(RotationMatrix.MakeYRotation(theta)), t)
+            for k in range(len(colours)):
+                meshcat.SetProperty(f"{root}/arm/mode{k}", "visible", bool(k == mode), t)
+            fraction = float(np.clip(u / torque_limit, -1.0, 1.0)) * TORQUE_BAR_HALF_WIDTH
+            scale = math.copysign(max(abs(fraction), 1e-3), fraction)
+            meshcat.SetProperty(f"{root}/torque/value", "scale", [scale, 1.0, 1.0], t)
+    meshcat.StopRecording()
+    meshcat.PublishRecording()
+
+
+def write_pendulum_replay(path, episodes: Sequence[Rollout], labels: Sequence[str],
+                          mode_names: Sequence[str], mode_colours: Sequence,
+                          torque_limit: float = GYM_PENDULUM.torque_limit,
+                          rod_length: float = GYM_PENDULUM.rod_length,
+                          title: str = "pendulum replay") -> Path:
+    """Writes a standalone HTML Meshcat replay of pendulum episodes side by side.
+
+    Args:
+        path: the ``.html`` file to write (its folder is created; written atomically).
+        episodes: one :class:`~sdn_drake.diagrams.Rollout` per pendulum: ``times`` (T,) s,
+            strictly increasing; ``states`` (T, 2) Drake state [θ (rad, 0 = hanging down),
+            θ̇ (rad/s)]; ``modes`` (T,) int in [0, len(mode_names)); ``actions`` (T,) N·m.
+            Episode i is drawn with its pivot at x = i * 2.6 m; episodes may differ in length.
+        labels: one name per episode (legend and readout).
+        mode_names, mode_colours: one name and one matplotlib colour (``"#d95f02"``,
+            ``(r, g, b)``) per mode; the rod and bob take the active mode's colour.
+        torque_limit: N·m at which the torque bar reaches its full half-width (1 m).
+        rod_length: m, pivot to bob (drawn size only).
+        title: shown in the overlay and as the page's first line.
+
+    Returns the path written. The replay's clock is the episodes' time (s), recorded at the
+    finest sampling rate among them.
+    """
+    episodes = list(episodes)
+    labels = [str(label) for label in labels]
+    if not episodes:
+        raise ValueError("episodes is empty: nothing to replay")
+    if len(labels) != len(episodes):
+        raise ValueError(f"need one label per episode: {len(labels)} labels, "
+                         f"{len(episodes)} episodes")
+    if len(mode_names) != len(mode_colours) or not mode_names:
+        raise ValueError(f"need one colour per mode name: {len(mode_names)} names, "
+                         f"{len(mode_colours)} colours")
+    if not torque_limit > 0 or not rod_length > 0:
+        raise ValueError(f"torque_limit (N·m) and rod_length (m) must be > 0, got "
+                         f"{torque_limit}, {rod_length}")
+    checked = []
+    for i, e in enumerate(episodes):
+        times = _check_times(e.times, f"episodes[{i}].times")
+        states = np.asarray(e.states, dtype=float)
+        actions = np.asarray(e.actions, dtype=float)
+        if states.shape != (len(times), 2):
+            raise ValueError(f"episodes[{i}].states must have shape ({len(times)}, 2) "
+                             f"[theta, theta_dot], got {states.shape}")
+        if actions.shape != (len(times),):
+            raise ValueError(f"episodes[{i}].actions must have shape ({len(times)},) N·m, "
+                             f"got {actions.shape}")
+        if not (np.all(np.isfinite(states)) and np.all(np.isfinite(actions))):
+            raise ValueError(f"episodes[{i}] has non-finite states or actions")
+        modes = _check_modes(e.modes, len(times), len(mode_names), f"episodes[{i}].modes")
+        checked.append(Rollout(times, states, actions, modes))
+    colours = [_rgba(c) for c in mode_colours]
+    fps = _frame_rate([e.times for e in checked])
+
+    page = record_static_html(_draw_pendulums, checked, colours, torque_limit, rod_length, fps)
+    page = _inject_overlay(page, _pendulum_overlay(title, labels, mode_names, mode_colours,
+                                                   checked, torque_limit, rod_length + 0.35))
+    return _write_html(path, page)
+
+
+def _frustum_segments(spec: InspectionSpec, depth: float = 1.2):
+    """(3, 8) start and end points of the head camera's frustum edges, ``depth`` m deep."""
+    X_WC = _camera_pose(spec)
+    half = math.tan(spec.camera_fov_y / 2) * depth     # square image: same half-angle in x
+    corners_c = np.array([[sx * half, sy * half, depth] for sx, sy in
+                          ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+    corners = np.array([X_WC.multiply(c) for c in corners_c])
+    apex = X_WC.translation()
+    start = np.vstack([np.tile(apex, (4, 1)), corners]).T
+    end = np.vstack([corners, np.roll(corners, -1, axis=0)]).T
+    return start, end
+
+
+def _draw_arm(meshcat: Meshcat, times, q, goal_points, modes, spec: InspectionSpec,
+              goal_colour, show_camera: bool):
+    """Builds the arm scene in ``meshcat`` and records the trajectory into its animation."""
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
+    load_arm(plant)
+    _add_scene_geometry(plant, spec)
+    plant.Finalize()
+    vis_params = MeshcatVisualizerParams()
+    vis_params.role = Role.kIllustration
+    vis_params.publish_period = float(np.min(np.diff(times)))
+    visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, vis_params)
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    vis_context = visualizer.GetMyContextFromRoot(context)
+    meshcat.SetObject("/goal", Sphere(0.04), _rgba(goal_colour, 0.9))
+    if show_camera:
+        start, end = _frustum_segments(spec)
+        meshcat.SetLineSegments("/camera_frustum", start, end, 2.0, Rgba(0.1, 0.1, 0.1, 1))
+    table = np.array([*spec.table_centre, spec.table_height])
+    meshcat.SetCameraPose(table + np.array([0.5, -1.25, 0.65]), table + [-0.2, 0.0, 0.1])
+    visualizer.StartRecording(False)
+    for t, qt, mode in zip(times, q, modes):
+        context.SetTime(t)
+        plant.SetPositions(plant_context, qt)
+        visualizer.ForcedPublish(vis_context)
+        meshcat.SetTransform("/goal", RigidTransform(goal_points[mode]), t)
+    visualizer.StopRecording()
+    visualizer.PublishRecording()
+
+
+def write_arm_replay(path, times, q, goals, modes, spec: InspectionSpec = DEFAULT_INSPECTION,
+                     title: str = "inspection arm replay",
+                     goal_colour="#ff7f00", show_camera: bool = True) -> Path:
+    """Writes a standalone HTML Meshcat replay of the inspection arm following ``q``.
+
+    Args:
+        path: the ``.html`` file to write (its folder is created; written atomically).
+        times: (T,) s, strictly increasing.
+        q: (T, 8) joint positions in ``JOINT_NAMES`` order (torso lift in m, the rest in rad).
+        goals: (K, 8) goal configurations (the teacher's, or the SDN's learned references).
+        modes: (T,) int in [0, K): the active goal at each time; the marker sits at the tool
+            position of ``goals[modes[t]]`` (forward kinematics of the arm model).
+        spec: the scene (table, components, head camera).
+        title: shown in the overlay.
+        goal_colour: matplotlib colour of the goal marker.
+        show_camera: draws the head camera's viewing frustum (1.2 m deep) as lines.
+
+    Returns the path written. The arm, table and components are drawn by Drake's
+    ``MeshcatVisualizer`` from a ``MultibodyPlant`` + ``SceneGraph`` (illustration geometry).
+    """
+    times = _check_times(times, "times")
+    q = np.asarray(q, dtype=float)
+    n = len(JOINT_NAMES)
+    if q.shape != (len(times), n):
+        raise ValueError(f"q must have shape ({len(times)}, {n}) (joints {', '.join(JOINT_NAMES)})"
+                         f", got {q.shape}")
+    goals = np.asarray(goals, dtype=float)
+    if goals.ndim != 2 or goals.shape[1] != n or len(goals) < 1:
+        raise ValueError(f"goals must have shape (K, {n}), got {goals.shape}")
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(goals))):
+        raise ValueError("q and goals must be finite")
+    modes = _check_modes(modes, len(times), len(goals), "modes")
+    goal_points = ToolKinematics()(goals)               # (K, 3) m, world frame
+
+    page = record_static_html(_draw_arm, times, q, goal_points, modes, spec, goal_colour,
+                              show_camera)
+    overlay = (f'<div id="sdn-overlay" style="{_OVERLAY_STYLE}"><b>{html.escape(title)}</b> '
+               f'&mdash; {len(times)} frames, {times[-1] - times[0]:.1f} s; '
+               f'<span style="color:{to_hex(goal_colour)}">&#9679;</span> active goal '
+               f'({len(goals)} goals)' + ("; lines: head camera's view" if show_camera else "")
+               + "</div>\n")
+    return _write_html(path, _inject_overlay(page, overlay))
