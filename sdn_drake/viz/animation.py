@@ -26,6 +26,7 @@ from matplotlib.ticker import MaxNLocator
 
 from sdn_drake.laws import wrap_angle
 from sdn_drake.pendulum import GYM_PENDULUM
+from sdn_drake.viz._checks import check_mode_legend, check_modes, check_path, check_times
 
 
 @dataclass(frozen=True)
@@ -60,14 +61,6 @@ def _frame_indices(count: int, max_frames: int) -> np.ndarray:
     return np.unique(np.linspace(0, count - 1, min(count, max_frames)).round().astype(int))
 
 
-def _check_gif_path(path) -> Path:
-    path = Path(path)
-    if path.suffix != ".gif":
-        raise ValueError(f"animation path must end in .gif, got {path}")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    return path
-
-
 def _figure(width_in: float, height_in: float) -> Figure:
     fig = Figure(figsize=(width_in, height_in))
     FigureCanvasAgg(fig)
@@ -88,7 +81,7 @@ def _save(fig: Figure, path: Path, frames, draw, fps: float, dpi: float):
 def write_pendulum_gif(path, times, states, modes, actions, mode_names: Sequence[str],
                        mode_colours: Sequence, mode_map: ModeMap | None = None,
                        torque_limit: float = GYM_PENDULUM.torque_limit, title: str = "",
-                       max_frames: int = 100, fps: float | None = None,
+                       max_frames: int = 80, fps: float | None = None,
                        dpi: float = 80) -> Path:
     """Writes a GIF of one pendulum episode: the swinging rod (coloured by the active mode, a
     torque bar under it) beside its path over the (θ from upright, θ̇) plane.
@@ -109,27 +102,18 @@ def write_pendulum_gif(path, times, states, modes, actions, mode_names: Sequence
 
     Returns the path written.
     """
-    path = _check_gif_path(path)
-    times = np.asarray(times, dtype=float)
+    path = check_path(path, ".gif", "animation")
+    times = check_times(times)
     states = np.asarray(states, dtype=float)
-    modes = np.asarray(modes)
     actions = np.asarray(actions, dtype=float)
-    if times.ndim != 1 or len(times) < 2 or np.any(np.diff(times) <= 0):
-        raise ValueError(f"times must be (T,) strictly increasing s with T >= 2, "
-                         f"got shape {times.shape}")
     count = len(times)
     if states.shape != (count, 2):
         raise ValueError(f"states must have shape ({count}, 2) [theta, theta_dot], "
                          f"got {states.shape}")
-    if actions.shape != (count,) or modes.shape != (count,):
-        raise ValueError(f"actions and modes must have shape ({count},), got "
-                         f"{actions.shape} and {modes.shape}")
-    if len(mode_names) != len(mode_colours) or not mode_names:
-        raise ValueError(f"need one colour per mode name: {len(mode_names)} names, "
-                         f"{len(mode_colours)} colours")
-    if np.any(modes < 0) or np.any(modes >= len(mode_names)) or np.any(modes % 1 != 0):
-        raise ValueError(f"modes must be integers in [0, {len(mode_names)})")
-    modes = modes.astype(int)
+    if actions.shape != (count,):
+        raise ValueError(f"actions must have shape ({count},) N·m, got {actions.shape}")
+    check_mode_legend(mode_names, mode_colours)
+    modes = check_modes(modes, count, len(mode_names))
     frames = _frame_indices(count, max_frames)
     if fps is None:
         fps = (len(frames) - 1) / (times[frames[-1]] - times[frames[0]])
@@ -222,25 +206,17 @@ def write_camera_gif(path, frames, times, modes, mode_names: Sequence[str],
 
     Returns the path written.
     """
-    path = _check_gif_path(path)
+    path = check_path(path, ".gif", "animation")
     frames = np.asarray(frames)
-    times = np.asarray(times, dtype=float)
-    modes = np.asarray(modes)
     if frames.ndim != 4 or frames.shape[3] != 3 or frames.dtype != np.uint8:
         raise ValueError(f"frames must be (T, H, W, 3) uint8 RGB, got {frames.shape} "
                          f"{frames.dtype}")
     count, height, width = frames.shape[:3]
-    if times.shape != (count,) or count < 2 or np.any(np.diff(times) <= 0):
-        raise ValueError(f"times must have shape ({count},), strictly increasing s, with at "
-                         f"least 2 frames; got {times.shape}")
-    if modes.shape != (count,):
-        raise ValueError(f"modes must have shape ({count},), got {modes.shape}")
-    if len(mode_names) != len(mode_colours) or not mode_names:
-        raise ValueError(f"need one colour per mode name: {len(mode_names)} names, "
-                         f"{len(mode_colours)} colours")
-    if np.any(modes < 0) or np.any(modes >= len(mode_names)) or np.any(modes % 1 != 0):
-        raise ValueError(f"modes must be integers in [0, {len(mode_names)})")
-    modes = modes.astype(int)
+    times = check_times(times)
+    if times.shape != (count,):
+        raise ValueError(f"times must have shape ({count},) (one per frame), got {times.shape}")
+    check_mode_legend(mode_names, mode_colours)
+    modes = check_modes(modes, count, len(mode_names))
     if goal_pixels is not None:
         goal_pixels = np.asarray(goal_pixels, dtype=float)
         if goal_pixels.shape != (count, 2):

@@ -8,7 +8,7 @@ panel, top right, pauses and scrubs it).
 
 - :func:`write_pendulum_replay`: several pendulum episodes side by side (teacher and SDN from the
   same start, say), the rod coloured by the active mode at each time, a torque bar under each
-  pendulum and a live text readout (time, mode, torque) above the scene.
+  pendulum, and live labels over the pendulums (name, mode, torque) that follow the clock.
 - :func:`write_arm_replay`: the PR2-style inspection arm and its table replaying a joint
   trajectory with Drake's ``MeshcatVisualizer``, the active goal (the tool position of the active
   goal configuration) as a marker, and the head camera's viewing frustum.
@@ -36,6 +36,7 @@ from sdn_drake.diagrams.inspection import (DEFAULT_INSPECTION, JOINT_NAMES, Insp
                                            load_arm)
 from sdn_drake.diagrams.pendulum import Rollout
 from sdn_drake.pendulum import GYM_PENDULUM
+from sdn_drake.viz._checks import check_mode_legend, check_modes, check_path, check_times
 
 PENDULUM_SPACING = 2.6      # m between neighbouring pendulums' pivots (rod 1 m: no overlap)
 ROD_RADIUS = 0.035          # m
@@ -69,25 +70,6 @@ def _rgba(colour, alpha: float = 1.0) -> Rgba:
     return Rgba(r, g, b, alpha)
 
 
-def _check_times(times, name: str) -> np.ndarray:
-    times = np.asarray(times, dtype=float)
-    if times.ndim != 1 or len(times) < 2:
-        raise ValueError(f"{name} must have shape (T,) with T >= 2 (s), got {times.shape}")
-    if not np.all(np.isfinite(times)) or np.any(np.diff(times) <= 0) or times[0] < 0:
-        raise ValueError(f"{name} must be finite, >= 0 and strictly increasing (s)")
-    return times
-
-
-def _check_modes(modes, count: int, num_modes: int, name: str) -> np.ndarray:
-    modes = np.asarray(modes)
-    if modes.shape != (count,):
-        raise ValueError(f"{name} must have shape ({count},), got {modes.shape}")
-    if not np.all(np.equal(np.mod(modes, 1), 0)) or np.any(modes < 0) or np.any(
-            modes >= num_modes):
-        raise ValueError(f"{name} must be integers in [0, {num_modes}) (one per mode name)")
-    return modes.astype(int)
-
-
 def _frame_rate(times_list) -> float:
     """Frames per second of the recording: the finest sampling among the episodes."""
     return float(1.0 / min(np.min(np.diff(t)) for t in times_list))
@@ -101,11 +83,7 @@ def _inject_overlay(page: str, overlay_html: str) -> str:
     return page[:marker] + overlay_html + page[marker:]
 
 
-def _write_html(path, page: str) -> Path:
-    path = Path(path)
-    if path.suffix != ".html":
-        raise ValueError(f"replay path must end in .html, got {path}")
-    path.parent.mkdir(parents=True, exist_ok=True)
+def _write_html(path: Path, page: str) -> Path:
     tmp = path.with_name(f".{path.name}.partial")
     tmp.write_text(page, encoding="utf-8")
     tmp.replace(path)
@@ -245,6 +223,10 @@ def write_pendulum_replay(path, episodes: Sequence[Rollout], labels: Sequence[st
                           title: str = "pendulum replay") -> Path:
     """Writes a standalone HTML Meshcat replay of pendulum episodes side by side.
 
+    Each pendulum's rod and bob take the active mode's colour; a bar under it shows the torque
+    (to the right for u > 0); a label over it, kept in step with the animation clock, gives its
+    name, mode and torque; the panel top left gives the title, the time and the mode legend.
+
     Args:
         path: the ``.html`` file to write (its folder is created; written atomically).
         episodes: one :class:`~sdn_drake.diagrams.Rollout` per pendulum: ``times`` (T,) s,
@@ -253,14 +235,15 @@ def write_pendulum_replay(path, episodes: Sequence[Rollout], labels: Sequence[st
             Episode i is drawn with its pivot at x = i * 2.6 m; episodes may differ in length.
         labels: one name per episode (legend and readout).
         mode_names, mode_colours: one name and one matplotlib colour (``"#d95f02"``,
-            ``(r, g, b)``) per mode; the rod and bob take the active mode's colour.
+            ``(r, g, b)`` in [0, 1]) per mode.
         torque_limit: N·m at which the torque bar reaches its full half-width (1 m).
         rod_length: m, pivot to bob (drawn size only).
-        title: shown in the overlay and as the page's first line.
+        title: shown in the overlay's first line.
 
     Returns the path written. The replay's clock is the episodes' time (s), recorded at the
     finest sampling rate among them.
     """
+    path = check_path(path, ".html", "replay")
     episodes = list(episodes)
     labels = [str(label) for label in labels]
     if not episodes:
@@ -268,15 +251,13 @@ def write_pendulum_replay(path, episodes: Sequence[Rollout], labels: Sequence[st
     if len(labels) != len(episodes):
         raise ValueError(f"need one label per episode: {len(labels)} labels, "
                          f"{len(episodes)} episodes")
-    if len(mode_names) != len(mode_colours) or not mode_names:
-        raise ValueError(f"need one colour per mode name: {len(mode_names)} names, "
-                         f"{len(mode_colours)} colours")
+    check_mode_legend(mode_names, mode_colours)
     if not torque_limit > 0 or not rod_length > 0:
         raise ValueError(f"torque_limit (N·m) and rod_length (m) must be > 0, got "
                          f"{torque_limit}, {rod_length}")
     checked = []
     for i, e in enumerate(episodes):
-        times = _check_times(e.times, f"episodes[{i}].times")
+        times = check_times(e.times, f"episodes[{i}].times")
         states = np.asarray(e.states, dtype=float)
         actions = np.asarray(e.actions, dtype=float)
         if states.shape != (len(times), 2):
@@ -287,7 +268,7 @@ def write_pendulum_replay(path, episodes: Sequence[Rollout], labels: Sequence[st
                              f"got {actions.shape}")
         if not (np.all(np.isfinite(states)) and np.all(np.isfinite(actions))):
             raise ValueError(f"episodes[{i}] has non-finite states or actions")
-        modes = _check_modes(e.modes, len(times), len(mode_names), f"episodes[{i}].modes")
+        modes = check_modes(e.modes, len(times), len(mode_names), f"episodes[{i}].modes")
         checked.append(Rollout(times, states, actions, modes))
     colours = [_rgba(c) for c in mode_colours]
     fps = _frame_rate([e.times for e in checked])
@@ -363,7 +344,8 @@ def write_arm_replay(path, times, q, goals, modes, spec: InspectionSpec = DEFAUL
     Returns the path written. The arm, table and components are drawn by Drake's
     ``MeshcatVisualizer`` from a ``MultibodyPlant`` + ``SceneGraph`` (illustration geometry).
     """
-    times = _check_times(times, "times")
+    path = check_path(path, ".html", "replay")
+    times = check_times(times, "times")
     q = np.asarray(q, dtype=float)
     n = len(JOINT_NAMES)
     if q.shape != (len(times), n):
@@ -374,7 +356,7 @@ def write_arm_replay(path, times, q, goals, modes, spec: InspectionSpec = DEFAUL
         raise ValueError(f"goals must have shape (K, {n}), got {goals.shape}")
     if not (np.all(np.isfinite(q)) and np.all(np.isfinite(goals))):
         raise ValueError("q and goals must be finite")
-    modes = _check_modes(modes, len(times), len(goals), "modes")
+    modes = check_modes(modes, len(times), len(goals), "modes")
     goal_points = ToolKinematics()(goals)               # (K, 3) m, world frame
 
     page = record_static_html(_draw_arm, times, q, goal_points, modes, spec, goal_colour,
