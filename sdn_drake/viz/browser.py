@@ -38,10 +38,10 @@ def start_chromium(window=WINDOW) -> webdriver.Chrome:
                                      "(`apt-get install -y chromium chromium-driver`, as root)")
     options = webdriver.ChromeOptions()
     options.binary_location = CHROMIUM
+    # --no-sandbox: root in a container; --disable-dev-shm-usage: small /dev/shm there.
     for arg in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage",
                 "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-                "--allow-file-access-from-files", f"--window-size={window[0]},{window[1]}",
-                "--hide-scrollbars", "--no-first-run", "--disable-extensions"):
+                f"--window-size={window[0]},{window[1]}", "--hide-scrollbars"):
         options.add_argument(arg)
     options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
     try:

@@ -19,6 +19,7 @@ from __future__ import annotations
 import gc
 import html
 import json
+import logging
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -56,7 +57,15 @@ def record_static_html(draw, *args) -> str:
     params.host = "localhost"
     params.port = 0               # ephemeral: never collides with a user's Meshcat on 7000
     params.show_stats_plot = False
-    meshcat = Meshcat(params)
+    # Meshcat logs "listening for connections at http://localhost:PORT" (INFO): misleading
+    # for a server that is gone when this returns, so that one message is held back.
+    drake_log = logging.getLogger("drake")
+    level = drake_log.level
+    drake_log.setLevel(max(level, logging.WARNING))
+    try:
+        meshcat = Meshcat(params)
+    finally:
+        drake_log.setLevel(level)
     try:
         draw(meshcat, *args)
         return meshcat.StaticHtml()
