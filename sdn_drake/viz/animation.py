@@ -228,7 +228,7 @@ def write_camera_gif(path, frames, times, modes, mode_names: Sequence[str],
     colours = [to_rgb(c) for c in mode_colours]
 
     fig = _figure(3.2, 3.5)
-    ax = fig.add_axes((0.06, 0.12, 0.88, 0.8))
+    ax = fig.add_axes((0.07, 0.16, 0.86, 0.76))
     ax.set_xticks([])
     ax.set_yticks([])
     for spine in ax.spines.values():         # the image's frame takes the active mode's colour
@@ -239,8 +239,8 @@ def write_camera_gif(path, frames, times, modes, mode_names: Sequence[str],
     # a component of the same colour.
     halo, = ax.plot([], [], "o", ms=13, mfc="none", mec="white", mew=4)
     ring, = ax.plot([], [], "o", ms=13, mfc="none", mew=2)
-    heading = fig.text(0.5, 0.96, "", ha="center", va="center", fontsize=9)
-    caption = fig.text(0.5, 0.05, "", ha="center", va="center", fontsize=9)
+    heading = fig.text(0.5, 0.96, "", ha="center", va="center", fontsize=10)
+    caption = fig.text(0.5, 0.075, "", ha="center", va="center", fontsize=10, linespacing=1.2)
 
     def draw(k: int):
         image.set_data(frames[k])
@@ -254,7 +254,7 @@ def write_camera_gif(path, frames, times, modes, mode_names: Sequence[str],
         ring.set_color(colour)
         for spine in ax.spines.values():
             spine.set_edgecolor(colour)
-        marker = f"  (ring: {goal_label})" if goal_pixels is not None else ""
+        marker = f"\nring: {goal_label}" if goal_pixels is not None else ""
         caption.set_text(f"mode {modes[k]}: {mode_names[modes[k]]}{marker}")
         heading.set_text(f"{title}  t = {times[k]:.2f} s".strip())
 

@@ -109,8 +109,9 @@ def check_report(driver, report_html, out_dir) -> ReportCheck:
     images = driver.execute_script(
         "return Array.from(document.images).map(i => ({src: i.getAttribute('src'), "
         "naturalWidth: i.naturalWidth, naturalHeight: i.naturalHeight}))")
-    height = min(4000, int(driver.execute_script("return document.body.scrollHeight")))
-    driver.set_window_size(WINDOW[0], max(WINDOW[1], height))
+    height, chrome = driver.execute_script(
+        "return [document.documentElement.scrollHeight, window.outerHeight - window.innerHeight]")
+    driver.set_window_size(WINDOW[0], max(WINDOW[1], min(4000, height) + chrome))
     shot = out_dir / "report.png"
     shot.write_bytes(driver.get_screenshot_as_png())
     driver.set_window_size(*WINDOW)
