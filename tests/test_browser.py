@@ -18,6 +18,8 @@ from sdn_drake.viz import write_html_report, write_pendulum_gif, write_pendulum_
 from sdn_drake.viz import browser
 from sdn_drake.viz.browser import BrowserUnavailable, check_report, check_replay, start_chromium
 
+pytestmark = pytest.mark.slow     # about 10 s: a browser start and two pages
+
 COLOURS = ("#d95f02", "#7570b3", "#1b9e77")
 FRACTIONS = (0.15, 0.9)        # of the replay's length: pumping from hanging, then balanced
 
