@@ -8,8 +8,6 @@ headless-Chromium screenshots under ``browser/``. The total of the viz steps (no
 simulations, which the pipelines already run) is compared with ``make demo``'s time.
 """
 
-from __future__ import annotations
-
 import argparse
 import json
 import math
@@ -25,12 +23,12 @@ from sdn_drake.diagrams.inspection import (DEFAULT_INSPECTION, ToolKinematics, i
                                            project_to_image)
 from sdn_drake.laws import wrap_angle
 from sdn_drake.pendulum import GYM_PENDULUM
-from sdn_drake.systems import MODE_NAMES, InspectionTeacher, PendulumEnergyTeacher, teacher_mode
+from sdn_drake.systems import (MODE_COLOURS, MODE_NAMES, InspectionTeacher, PendulumEnergyTeacher,
+                               teacher_mode)
 from sdn_drake.viz import (ModeMap, write_arm_replay, write_camera_gif, write_html_report,
                            write_pendulum_gif, write_pendulum_replay)
 
 MAKE_DEMO_SECONDS = 200.0      # `make demo` on this project's 2-core machine (issue 10)
-PENDULUM_COLOURS = ("#d95f02", "#7570b3", "#1b9e77")   # pump, spin, balance (report figures)
 STARTS = {"hanging, at rest": (0.05, 0.0), "sideways, falling": (math.pi / 2, -1.0),
           "fast spin": (0.0, 9.5)}
 
@@ -81,12 +79,12 @@ def main(argv=None):
                      lambda: [loop.rollout(x0) for x0 in STARTS.values()])
     labels = list(STARTS)
     timed("pendulum replay", write_pendulum_replay, out / "pendulum_replay.html", episodes,
-          labels, MODE_NAMES, PENDULUM_COLOURS, spec.torque_limit,
+          labels, MODE_NAMES, MODE_COLOURS, spec.torque_limit,
           title="teacher from three start states")
     mode_map = teacher_mode_map()
     timed("pendulum GIF", write_pendulum_gif, out / "pendulum.gif", episodes[0].times,
           episodes[0].states, episodes[0].modes, episodes[0].actions, MODE_NAMES,
-          PENDULUM_COLOURS, mode_map, spec.torque_limit, title="teacher, from hanging")
+          MODE_COLOURS, mode_map, spec.torque_limit, title="teacher, from hanging")
     timed("phase PNG", phase_figure, out / "phase.png", episodes, labels)
 
     inspection = DEFAULT_INSPECTION
@@ -94,12 +92,12 @@ def main(argv=None):
     handles = build_inspection_diagram(InspectionTeacher(inspection, goals), inspection)
     tour = timed("simulate + render inspection tour", run_inspection, handles, 400,
                  stop_after_switches=inspection.num_goals)
-    timed("arm replay", write_arm_replay, out / "arm_replay.html", tour.times,
-          tour.states[:, :8], goals, tour.modes, inspection,
+    timed("arm replay", write_arm_replay, out / "arm_replay.html", tour.time,
+          tour.states[:, :8], goals, tour.teacher_mode, inspection,
           title="teacher's inspection tour")
-    goal_pixels = project_to_image(ToolKinematics()(goals), inspection)[tour.modes]
-    timed("camera GIF", write_camera_gif, out / "camera.gif", tour.images, tour.times,
-          tour.modes, [c.name for c in inspection.components],
+    goal_pixels = project_to_image(ToolKinematics()(goals), inspection)[tour.teacher_mode]
+    timed("camera GIF", write_camera_gif, out / "camera.gif", tour.images, tour.time,
+          tour.teacher_mode, [c.name for c in inspection.components],
           [c.rgba[:3] for c in inspection.components], goal_pixels, "teacher's goal",
           title="head camera, 64 x 64")
 
@@ -112,7 +110,7 @@ def main(argv=None):
     def write_report():
         lines = ["# Viz demo: the shipped teachers, replayed", "",
                  "Three 10 s swing-ups of the pendulum teacher (Drake closed loop) and one "
-                 f"inspection tour ({len(tour.times)} frames) of the arm teacher.", "",
+                 f"inspection tour ({len(tour.time)} frames) of the arm teacher.", "",
                  *rows, "", "## What each step cost", "",
                  "| step | seconds | file size (KB) |", "|---|---|---|"]
         lines += [f"| {k} | {v:.2f} | {sizes[k] / 1e3:.0f} |" if k in sizes

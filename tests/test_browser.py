@@ -13,14 +13,14 @@ from matplotlib.figure import Figure
 from PIL import Image
 
 from sdn_drake.diagrams import PendulumClosedLoop
-from sdn_drake.systems import BALANCE, MODE_NAMES, PUMP, PendulumEnergyTeacher
+from sdn_drake.systems import BALANCE, MODE_COLOURS, MODE_NAMES, PUMP, PendulumEnergyTeacher
 from sdn_drake.viz import write_html_report, write_pendulum_gif, write_pendulum_replay
 from sdn_drake.viz import browser
 from sdn_drake.viz.browser import BrowserUnavailable, check_report, check_replay, start_chromium
 
 pytestmark = pytest.mark.slow     # about 10 s: a browser start and two pages
 
-COLOURS = ("#d95f02", "#7570b3", "#1b9e77")
+COLOURS = MODE_COLOURS
 FRACTIONS = (0.15, 0.9)        # of the replay's length: pumping from hanging, then balanced
 
 
@@ -97,6 +97,20 @@ def test_replay_renders_and_moves(run, driver, tmp_path):
     assert float(label.split("= ")[1].split(" ")[0].replace("−", "-")) == pytest.approx(
         episodes[0].actions[steps[1]], abs=0.006)
     assert f"t = {seen.times[1]:.2f} s" in seen.readout
+
+
+def test_the_pipeline_report_and_replay_in_the_browser(quick_pendulum_run, driver):
+    """What `sdn-drake pendulum` writes, as a person opens it; screenshots kept in the run."""
+    out, _ = quick_pendulum_run
+    seen = check_report(driver, out / "report.html", out / "browser")
+    assert seen.console_errors == []
+    names = {i["src"] for i in seen.images}
+    assert {"controller_response.png", "swing_up.gif", "stability/certified_regions.png"} <= names
+    assert all(i["naturalWidth"] > 0 for i in seen.images), seen.images
+    replay = check_replay(driver, out / "replay.html", out / "browser", FRACTIONS)
+    assert replay.console_errors == [] and min(replay.pixel_std) > 10
+    assert replay.changed_fraction > 0.002
+    print(f"screenshots: {seen.screenshot}, {replay.screenshots}")
 
 
 def test_a_missing_browser_is_a_clear_error(monkeypatch):

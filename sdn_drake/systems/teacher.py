@@ -11,6 +11,7 @@ from sdn_drake.systems.sampled_law_controller import SampledLawController
 
 PUMP, SPIN, BALANCE = 0, 1, 2
 MODE_NAMES = ("pump", "spin", "balance")
+MODE_COLOURS = ("#d95f02", "#7570b3", "#1b9e77")   # one colour per mode, in figures and replays
 
 
 @dataclass

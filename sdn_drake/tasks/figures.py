@@ -14,9 +14,10 @@ from matplotlib.patches import Rectangle
 
 from sdn_drake.diagrams.inspection import ToolKinematics, project_to_image
 from sdn_drake.pendulum import state_grid
+from sdn_drake.systems.teacher import MODE_COLOURS as PENDULUM_MODE_COLOURS
 from sdn_drake.systems.teacher import MODE_NAMES
 
-MODE_COLOURS = ListedColormap(["#d95f02", "#7570b3", "#1b9e77"])   # pump, spin, balance
+MODE_COLOURS = ListedColormap(PENDULUM_MODE_COLOURS)   # pump, spin, balance
 DPI = 110
 
 

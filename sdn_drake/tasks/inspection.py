@@ -4,7 +4,8 @@
 return typed results: record the tour in Drake with the head camera; train image SDN restarts,
 a CNN and an MDN on the first half (in time); measure goal RMSE on the second half; drive the
 arm from images with ``SdnController``; analyse each goal's closed loop; write ``metrics.json``,
-``report.md`` and figures into ``out`` (atomically).
+``report.md``, ``report.html``, figures, Meshcat replays and the camera GIF into ``out``
+(atomically).
 """
 
 import shutil
@@ -18,9 +19,9 @@ from scipy.optimize import linear_sum_assignment
 from sdn_drake.analysis.arm import goal_stability
 from sdn_drake.config import config_from_dict, config_to_dict
 from sdn_drake.demonstrations import Demonstrations
-from sdn_drake.diagrams.inspection import (DEFAULT_INSPECTION, InspectionSpec,
+from sdn_drake.diagrams.inspection import (DEFAULT_INSPECTION, InspectionSpec, ToolKinematics,
                                            build_inspection_diagram, inspection_goals,
-                                           run_inspection)
+                                           project_to_image, run_inspection)
 from sdn_drake.features import ImageEncoderSpec
 from sdn_drake.files import atomic_output_dir, write_json, write_text
 from sdn_drake.laws import PidLawFamily
@@ -32,6 +33,7 @@ from sdn_drake.systems.inspection_teacher import InspectionTeacher
 from sdn_drake.systems.learned import SdnController
 from sdn_drake.tasks import figures, reports
 from sdn_drake.tasks.common import default_workers, provenance, run_jobs, train_and_save
+from sdn_drake.viz import write_arm_replay, write_camera_gif, write_html_report
 
 
 def inspection_sdn_config(**overrides) -> SdnConfig:
@@ -219,15 +221,38 @@ def score_restarts(checkpoints: Path, histories: dict, test: Demonstrations,
 
 
 def closed_loop_stage(checkpoint: Path, spec: InspectionSpec, frames: int,
-                      goals: np.ndarray, progress: bool) -> dict:
-    """The arm driven only by SdnController from the camera image, for ``frames`` periods."""
+                      goals: np.ndarray, progress: bool) -> tuple[dict, Demonstrations]:
+    """The arm driven only by SdnController from the camera image, for ``frames`` periods;
+    returns (its summary, the recording, whose teacher_mode is the SDN's mode)."""
     loop = build_inspection_diagram(SdnController(checkpoint), spec)
     closed = run_inspection(loop, frames, progress="closed loop" if progress else None,
                             record_images=False)
     reached, sequence = goals_reached_in_order(closed.states, goals, spec.reached_tolerance)
     return {"frames": len(closed.states), "goals_reached_in_order": reached,
             "tour_length": spec.num_goals, "reached_sequence": sequence,
-            "tolerance": spec.reached_tolerance}
+            "tolerance": spec.reached_tolerance}, closed
+
+
+def media_stage(work: Path, demos: Demonstrations, test: Demonstrations, closed: Demonstrations,
+                tours: int, spec: InspectionSpec):
+    """Meshcat replays of the teacher's first tour and of the closed loop, each with its active
+    goal drawn, the camera GIF with the SDN's goal and mode, and report.html."""
+    sdn = Policy(work / "sdn.npz")
+    goals = inspection_goals(spec)
+    first_tour = demos.select(slice(0, len(demos) // tours))
+    n = spec.law_family().num_joints
+    write_arm_replay(work / "replay_teacher.html", first_tour.time, first_tour.states[:, :n],
+                     goals, first_tour.teacher_mode, spec, title="the teacher's first tour")
+    write_arm_replay(work / "replay_closed_loop.html", closed.time, closed.states[:, :n],
+                     sdn.mode_table, closed.teacher_mode, spec,
+                     title="the arm driven by the SDN from the camera")
+    frames = test.select(slice(0, min(len(test), 160)))
+    modes = sdn.mode(frames.images)
+    goal_pixels = project_to_image(ToolKinematics()(sdn.mode_table), spec)[modes]
+    write_camera_gif(work / "camera.gif", frames.images, frames.time, modes,
+                     [f"SDN mode {k}" for k in range(sdn.num_modes)],
+                     [spec.components[k].rgba[:3] for k in range(sdn.num_modes)], goal_pixels,
+                     "SDN goal", title="head camera (test frames), 64 x 64")
 
 
 def figures_stage(work: Path, test: Demonstrations, goals: np.ndarray, spec: InspectionSpec):
@@ -275,13 +300,16 @@ def run_inspection_pipeline(out, config: InspectionPipelineConfig | None = None,
 
         t0 = time.perf_counter()
         frames_per_tour = len(demos) / config.tours
-        closed_loop = closed_loop_stage(work / "sdn.npz", spec,
+        closed_loop, closed = closed_loop_stage(work / "sdn.npz", spec,
                                         int(config.closed_loop_tours * frames_per_tour), goals,
                                         progress)
         closed_loop["tours_simulated"] = config.closed_loop_tours
         timings["closed_loop_s"] = time.perf_counter() - t0
 
         figures_stage(work, test, goals, spec)
+        t0 = time.perf_counter()
+        media_stage(work, demos, test, closed, config.tours, spec)
+        timings["media_s"] = time.perf_counter() - t0
         timings["total_s"] = time.perf_counter() - started
         result = InspectionResult(
             checkpoint="sdn.npz", rmse_deg=rmse,
@@ -295,4 +323,12 @@ def run_inspection_pipeline(out, config: InspectionPipelineConfig | None = None,
             config=config_to_dict(config), timings=timings, provenance=provenance())
         write_json(work / "metrics.json", result.to_dict())
         write_text(work / "report.md", reports.inspection_report(result, config))
+        write_html_report(
+            work, figures=[("switching_sequence.png", "Figure 5: the switch along the test frames"),
+                           ("goals_in_image.png", "Figure 4: identified goals in the image"),
+                           ("rollouts_in_image.png", "Figure 6: rollouts from predicted goals")],
+            animations=[("camera.gif", "Test frames: ring = the SDN's goal, frame colour = its "
+                         "mode")],
+            replays=[("replay_teacher.html", "The teacher's first tour"),
+                     ("replay_closed_loop.html", "The arm driven by the SDN from the camera")])
     return result

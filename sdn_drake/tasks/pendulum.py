@@ -4,7 +4,8 @@
 is a sequence of stages, each returning typed results: record the demonstrations in Drake;
 train SDN restarts and the baselines (in worker processes); choose the restart by its
 likelihood; evaluate every controller in Drake closed loop; score the identification against the
-teacher (evaluation only); analyse the chosen SDN's modes; draw the figures and render the report.
+teacher (evaluation only); analyse the chosen SDN's modes; draw the figures, the Meshcat replay
+and the swing-up GIF, and render report.md and report.html.
 Everything is written into ``out`` atomically. Training code and Drake code meet only through
 files (demonstrations, checkpoints).
 """
@@ -18,7 +19,8 @@ import numpy as np
 
 from sdn_drake.config import config_to_dict
 from sdn_drake.demonstrations import Demonstrations
-from sdn_drake.diagrams.pendulum import evaluate_closed_loop, record_demonstrations
+from sdn_drake.diagrams.pendulum import (PendulumClosedLoop, evaluate_closed_loop,
+                                         record_demonstrations)
 from sdn_drake.evaluation import best_mode_matching, gain_relative_errors, mode_agreement
 from sdn_drake.features import StateEncoderSpec
 from sdn_drake.files import atomic_output_dir, write_json, write_text
@@ -26,11 +28,12 @@ from sdn_drake.models.io import package_version
 from sdn_drake.models.training import BaselineConfig, SdnConfig
 from sdn_drake.pendulum import GYM_PENDULUM, state_grid
 from sdn_drake.policy import Policy
-from sdn_drake.systems import PendulumEnergyTeacher, controller_for
-from sdn_drake.systems.teacher import MODE_NAMES, EnergyTeacherGains, teacher_mode
+from sdn_drake.systems import PendulumEnergyTeacher, SdnController, controller_for
+from sdn_drake.systems.teacher import MODE_COLOURS, MODE_NAMES, EnergyTeacherGains, teacher_mode
 from sdn_drake.tasks import figures, reports
 from sdn_drake.tasks.common import default_workers, provenance, run_jobs, train_and_save
 from sdn_drake.tasks.stability import analyse_and_write, stability_summary
+from sdn_drake.viz import ModeMap, write_html_report, write_pendulum_gif, write_pendulum_replay
 
 BASELINES = {"fc": "regressor", "mdn": "mdn"}     # name in the report: model trained
 
@@ -290,6 +293,55 @@ def figures_stage(work: Path, policy: Policy, chosen: RestartResult, histories: 
     return float(np.mean(s_modes_as_teacher == t_modes))
 
 
+def media_stage(work: Path, policy: Policy, chosen: RestartResult,
+                config: PendulumPipelineConfig) -> list[tuple[str, str]]:
+    """The Meshcat replay (teacher and SDN side by side from the same start states, the rods
+    coloured by mode, the SDN's modes matched to the teacher's) and the SDN's swing-up GIF over
+    its mode map; returns the (file, caption) pairs for report.html."""
+    spec = GYM_PENDULUM
+    mapping = {int(k): MODE_NAMES.index(v) for k, v in chosen.matching.items()}
+
+    def as_teacher(modes):
+        return np.array([mapping.get(int(m), 0) for m in np.atleast_1d(modes)])
+
+    starts = {"from hanging": (0.05, 0.0), "sideways": (np.pi / 2, -1.0),
+              "evaluation start": tuple(spec.sample_initial_states(1, config.seed + 30_000)[0])}
+    loops = {"teacher": PendulumClosedLoop(PendulumEnergyTeacher(config.teacher, spec)),
+             "SDN": PendulumClosedLoop(SdnController(policy))}
+    episodes, labels = [], []
+    for start, x0 in starts.items():
+        for name, loop in loops.items():
+            rollout = loop.rollout(x0)
+            if name == "SDN":
+                rollout.modes = as_teacher(rollout.modes)
+            episodes.append(rollout)
+            labels.append(f"{name}, {start}")
+    write_pendulum_replay(work / "replay.html", episodes, labels, MODE_NAMES, MODE_COLOURS,
+                          spec.torque_limit, title="teacher and SDN from the same start states")
+    theta_up, theta_dot, grid = state_grid()
+    mode_map = ModeMap(theta_up, theta_dot,
+                       as_teacher(policy.mode(grid)).reshape(len(theta_dot), len(theta_up)))
+    swing_up = episodes[1]
+    write_pendulum_gif(work / "swing_up.gif", swing_up.times, swing_up.states, swing_up.modes,
+                       swing_up.actions, MODE_NAMES, MODE_COLOURS, mode_map, spec.torque_limit,
+                       title="SDN swing-up from hanging, over its mode map")
+    return [("swing_up.gif", "The SDN swinging up from hanging, beside its path over the SDN's "
+             "mode map (colours: the matched teacher modes)"),
+            ("replay.html", "Meshcat replay: teacher and SDN from three start states")]
+
+
+def write_html(work: Path, media: list[tuple[str, str]]):
+    """report.html beside report.md, with the figures, the GIF and a link to the replay."""
+    write_html_report(
+        work, figures=[("controller_response.png", "Figure 1: torques and mode regions"),
+                       ("training_curves.png", "Training curves of every restart"),
+                       ("mode_usage.png", "Mode usage per epoch of the chosen restart"),
+                       ("stability/certified_regions.png", "Certified regions over the mode map"),
+                       ("stability/eigenvalues.png", "Eigenvalues of every mode")],
+        animations=[m for m in media if m[0].endswith(".gif")],
+        replays=[m for m in media if m[0].endswith(".html")])
+
+
 # --------------------------------------------------------------------------- pipeline
 def run_pendulum_pipeline(out, config: PendulumPipelineConfig | None = None,
                           progress: bool = True, force: bool = False) -> PendulumResult:
@@ -334,6 +386,9 @@ def run_pendulum_pipeline(out, config: PendulumPipelineConfig | None = None,
         timed("stability", t0)
 
         grid_agreement = figures_stage(work, chosen_policy, chosen_row, histories, config)
+        t0 = time.perf_counter()
+        media = media_stage(work, chosen_policy, chosen_row, config)
+        timed("media", t0)
         timings["total_s"] = time.perf_counter() - started
         result = PendulumResult(
             checkpoint="sdn.npz", chosen_seed=chosen_seed, controllers=controllers,
@@ -343,6 +398,7 @@ def run_pendulum_pipeline(out, config: PendulumPipelineConfig | None = None,
             config=config_to_dict(config), timings=timings, provenance=provenance())
         write_json(work / "metrics.json", result.to_dict())
         write_text(work / "report.md", reports.pendulum_report(result, config))
+        write_html(work, media)
     return result
 
 

@@ -134,7 +134,11 @@ def pendulum_report(result, config) -> str:
               "- `training_curves.png`: NLL, regulariser and temperature per epoch.",
               "- `mode_usage.png`: share of demonstration states per learned mode per epoch.",
               "- `stability/certified_regions.png`, `stability/eigenvalues.png`: certificates "
-              "over the SDN's mode map; eigenvalues per mode.", "",
+              "over the SDN's mode map; eigenvalues per mode.",
+              "- `swing_up.gif`: the SDN swinging up from hanging beside its path over its mode "
+              "map; `replay.html`: a Meshcat replay (one self-contained page) of the teacher and "
+              "the SDN from the same three start states, the rods coloured by mode.",
+              "- `report.html`: this report with every figure and the animation inline.", "",
               "## Time", "",
               ", ".join(f"{k.replace('_s', '')} {v:.0f} s" for k, v in m["timings"].items()), ""]
     if config.num_samples < 10_000 or config.sdn.epochs < 300:
@@ -183,7 +187,11 @@ def inspection_report(result, config) -> str:
               "- `switching_sequence.png`: SDN switch probabilities and MDN mixture weights along "
               "the test sequence, with the teacher's goal (the paper's Figure 5).",
               "- `goals_in_image.png`: identified goals projected into the camera (Figure 4).",
-              "- `rollouts_in_image.png`: PD rollouts towards predicted goals (Figure 6).", "",
+              "- `rollouts_in_image.png`: PD rollouts towards predicted goals (Figure 6).",
+              "- `camera.gif`: test frames with the SDN's goal (ring) and mode (frame colour); "
+              "`replay_teacher.html`, `replay_closed_loop.html`: Meshcat replays of the teacher's "
+              "first tour and of the arm driven by the SDN from the camera, with the active "
+              "goal drawn; `report.html`: this report with the figures inline.", "",
               "## Time", "", ", ".join(f"{k.replace('_s', '')} {v:.0f} s"
                                        for k, v in m["timings"].items()), ""]
     return "\n".join(lines) + _footer(m)
