@@ -250,6 +250,11 @@ def certify_swing_up(mode_of: Callable, laws: Sequence, balance_mode: int,
                    "energy_range_J": [float(energy_lo[violating].min()),
                                       float(energy_hi[violating].max())],
                    "modes": sorted({int(v[4]) for v in violations})}
+        band = float(np.max(np.maximum(np.abs(energy_lo), np.abs(energy_hi))[violating]))
+        outside = non_balance & ((energy_lo > band) | (energy_hi < -band))
+        summary["energy_band_J"] = band
+        summary["cells_outside_band_proved_fraction"] = float(
+            proved[outside].mean()) if outside.any() else None
         verdict = "failed"
         reason = (f"{n_violating} of {len(e_lo)} cells where a non-balance mode drives the energy "
                   f"away from the upright level (proved by interval arithmetic): "
@@ -257,7 +262,10 @@ def certify_swing_up(mode_of: Callable, laws: Sequence, balance_mode: int,
                   f"[{summary['theta_up_range'][0]:.2f}, {summary['theta_up_range'][1]:.2f}] rad, "
                   f"|theta_dot| in [{summary['abs_theta_dot_range'][0]:.2f}, "
                   f"{summary['abs_theta_dot_range'][1]:.2f}] rad/s, E in "
-                  f"[{summary['energy_range_J'][0]:.2f}, {summary['energy_range_J'][1]:.2f}] J; "
+                  f"[{summary['energy_range_J'][0]:.2f}, {summary['energy_range_J'][1]:.2f}] J "
+                  f"(outside the band |E| <= {band:.2f} J, "
+                  f"{summary['cells_outside_band_proved_fraction']:.1%} of the cells are proved "
+                  f"to move E towards it, the rest straddle theta_dot = 0); "
                   f"simulation: {int(reached.sum())} of {len(starts)} starts reach the switch "
                   f"set, the slowest after {float(first[reached].max()) if reached.any() else math.inf:.2f} s")
     elif not reached.all():
