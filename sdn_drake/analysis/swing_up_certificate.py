@@ -254,7 +254,7 @@ def certify_swing_up(mode_of: Callable, laws: Sequence, balance_mode: int,
         outside = non_balance & ((energy_lo > band) | (energy_hi < -band))
         summary["energy_band_J"] = band
         summary["cells_outside_band_proved_fraction"] = float(
-            proved[outside].mean()) if outside.any() else None
+            proved[outside].mean()) if outside.any() else 0.0
         verdict = "failed"
         reason = (f"{n_violating} of {len(e_lo)} cells where a non-balance mode drives the energy "
                   f"away from the upright level (proved by interval arithmetic): "
