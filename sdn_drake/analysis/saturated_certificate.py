@@ -38,11 +38,13 @@ fixed, a new V with level 1 that pushes given target states inside (an LP-style 
 on V at the targets; the targets shape V, they do not enter the proof). Step (1) of the last
 iteration is the proof that is reported.
 
-Solver: Clarabel (interior point, in the Drake wheel). SCS is first-order and reaches ~1e-4
-accuracy only, which is too loose for the near-boundary multipliers of step (1); CSDP has no free
-variables (Drake splits them) and was slower and less robust on these programs. As every SDP
-solver, Clarabel returns the Gram matrices up to its tolerance (1e-8); ``validate`` evaluates the
-true V_dot (exact sin, exact saturation) on a dense sample of the region as an independent check.
+Solver: Clarabel (interior point, in the Drake wheel), for every SDP. Measured on these programs
+(degree-6 V, 2 cores): CSDP solved the step-(1) programs faster (0.2-0.6 s against 0.7-2 s) but
+step (2) has free variables (V's coefficients), which Drake's CSDP interface removes by a
+null-space computation: 83 s, then a solver error. SCS took 40 s on step (2) and its 1e-4
+accuracy left the next step (1) infeasible. As every SDP solver, Clarabel returns the Gram
+matrices up to its tolerance (1e-8); the reported level is backed off (x0.99) until every proof
+SDP reports 'Solved', and ``validate_decrease`` evaluates the true V_dot (exact sin, exact saturation) on a dense sample of the region as an independent check.
 """
 
 from __future__ import annotations
