@@ -34,9 +34,10 @@ forward invariant, and hence a region of attraction of upright (Lyapunov / LaSal
 
 V (degree 4 to 8, even polynomial) is found by bilinear alternation: (1) V fixed, the multipliers
 and the largest level per constraint family (one SDP each, linear in level); (2) the multipliers
-fixed, a new V with level 1 that pushes given target states inside (an LP-style hinge objective
-on V at the targets; the targets shape V, they do not enter the proof). Step (1) of the last
-iteration is the proof that is reported.
+fixed (from a feasibility SDP at 0.97 of that level), a new V certified at that level that pushes
+given target states inside (a hinge objective on V at the targets; the targets shape V, they do
+not enter the proof). The reported proof is a final set of feasibility SDPs for the best V at
+0.99 of its largest level (backed off again until the solver reports 'Solved' for all).
 
 Solver: Clarabel (interior point, in the Drake wheel), for every SDP. Measured on these programs
 (degree-6 V, 2 cores): CSDP solved the step-(1) programs faster (0.2-0.6 s against 0.7-2 s) but
