@@ -2,6 +2,7 @@
 
 import numpy as np
 
+from sdn_drake.analysis.arm_certificate import certify_arm_goals
 from sdn_drake.analysis.stability import classify, linearize_closed_loop
 from sdn_drake.diagrams.fixed_mode import arm_goal_loop
 from sdn_drake.laws import PidLawFamily
@@ -21,3 +22,14 @@ def goal_stability(family: PidLawFamily, goals) -> list[dict]:
                      "eigenvalues": [[float(e.real), float(e.imag)] for e in eig],
                      "verdict": classify(eig)})
     return rows
+
+
+def goal_certificates(family: PidLawFamily, goals) -> list[dict]:
+    """For every learned goal: a quadratic Lyapunov certificate of the computed-torque PD loop
+    (:func:`~sdn_drake.analysis.arm_certificate.certify_arm_goals`), with Drake's linearisation
+    of the full loop (gravity, InverseDynamics) compared with the ideal linear model."""
+    def linearize(goal):
+        return linearize_closed_loop(arm_goal_loop(family, goal), lambda d, c: None,
+                                     np.concatenate([goal, np.zeros(len(goal))]))
+    return [row.to_dict() for row in certify_arm_goals(family.default("kp"),
+                                                        family.default("kd"), goals, linearize)]

@@ -62,8 +62,8 @@ def energy_effect(policy: Policy, mode: int, grid_states, spec=GYM_PENDULUM) -> 
 
 
 def sequential_composition(policy: Policy, balance_mode: int, cert: Certificate, grid_states,
-                           initial_states, spec=GYM_PENDULUM,
-                           progress: str | None = None) -> Composition:
+                           initial_states, spec=GYM_PENDULUM, progress: str | None = None,
+                           rollout=None) -> Composition:
     """Do the learned modes compose (Burridge et al. 1999)?
 
     - On the grid: the fraction of states where the SDN picks the balance mode that lie inside
@@ -72,14 +72,16 @@ def sequential_composition(policy: Policy, balance_mode: int, cert: Certificate,
       switch into the balance mode, is the state inside the certificate, and does the trajectory
       reach the certificate before it leaves the balance mode? Do the episodes end balanced
       (within 0.05 rad and 0.1 rad/s of upright)?
+
+    ``rollout(x0)`` simulates one SDN episode (default: a new SDN closed loop).
     """
     picks_balance = policy.mode(grid_states) == balance_mode
     inside = cert.contains(grid_states)
-    loop = PendulumClosedLoop(SdnController(policy), spec)
+    rollout = rollout or PendulumClosedLoop(SdnController(policy), spec).rollout
     entries, entries_inside, entries_reaching, balanced = 0, 0, 0, 0
     for x0 in tqdm(initial_states, desc=progress, disable=progress is None, leave=False,
                    unit="episode"):
-        r = loop.rollout(x0)
+        r = rollout(x0)
         is_balance = r.modes == balance_mode
         inside_now = cert.contains(r.states)
         switch_in = np.flatnonzero(is_balance[1:] & ~is_balance[:-1]) + 1

@@ -97,7 +97,8 @@ def certify_hybrid_pendulum(mode_of: Callable, laws: Sequence, balance_mode: int
         check = check_boundary_convergence(cert, spec, boundary_samples)
         decrease = validate_decrease(cert, spec)
         true_roa = true_region_of_attraction(kp, kd, grid[picks_balance], spec)
-        balance = {"certificate": cert.to_dict(), "boundary_check": check.to_dict(),
+        balance = {"certificate": cert.to_dict(), "boundary": cert.boundary(120).tolist(),
+                   "boundary_check": check.to_dict(),
                    "dense_v_dot_check": decrease,
                    "balance_grid_states": int(picks_balance.sum()),
                    "balance_grid_inside_certificate": float(

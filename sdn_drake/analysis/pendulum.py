@@ -4,7 +4,9 @@ For every learned mode the closed loop "PendulumPlant + this mode's PD law, held
 from Drake primitives (:func:`~sdn_drake.diagrams.fixed_mode.pendulum_mode_loop`), so Drake can
 convert it to AutoDiff (equilibria, ``Linearize``); stable equilibria get a region-of-attraction
 certificate (:mod:`sdn_drake.analysis.certificates`), and the balance certificate is held
-against the SDN's own swing-ups (:mod:`sdn_drake.analysis.composition`).
+against the SDN's own swing-ups (:mod:`sdn_drake.analysis.composition`). The controller as a
+whole, with saturation in the proof, is certified by
+:mod:`sdn_drake.analysis.hybrid_certificate`.
 
 Angles: Drake's (theta = 0 hanging down, pi upright). The learned law acts on the wrapped error
 wrap(theta - pi); wrapping makes it discontinuous at hanging (a jump of 2 pi |kp|), so each
@@ -23,14 +25,15 @@ from tqdm import tqdm
 from sdn_drake.analysis.certificates import (TAYLOR_DEGREE, TRUSTED_ANGLE, certified_area,
                                              check_certificate, region_of_attraction)
 from sdn_drake.analysis.composition import energy_effect, sequential_composition
+from sdn_drake.analysis.hybrid_certificate import certify_hybrid_pendulum
 from sdn_drake.analysis.stability import classify, find_equilibrium, linearize_closed_loop
 from sdn_drake.checkpoint import CheckpointError
 from sdn_drake.diagrams.fixed_mode import pendulum_mode_loop, pendulum_parameters
-from sdn_drake.diagrams.pendulum import set_pendulum_parameters
+from sdn_drake.diagrams.pendulum import PendulumClosedLoop, set_pendulum_parameters
 from sdn_drake.laws import wrap_angle
 from sdn_drake.pendulum import GYM_PENDULUM, PendulumSpec, state_grid
 from sdn_drake.policy import Policy
-from sdn_drake.systems.learned import as_policy
+from sdn_drake.systems.learned import SdnController, as_policy
 
 # Branches of the wrapped error: (name, reference (rad), theta search interval, guess).
 BRANCHES = (("upright", math.pi, (math.pi / 2, 3 * math.pi / 2), math.pi),
@@ -118,6 +121,19 @@ def _pairs(eigenvalues):
     return [[float(e.real), float(e.imag)] for e in eigenvalues]
 
 
+def _cached(rollout):
+    """``rollout`` remembering its episodes by start state (the composition checks share
+    them)."""
+    seen = {}
+
+    def cached(x0):
+        key = tuple(np.asarray(x0, dtype=float))
+        if key not in seen:
+            seen[key] = rollout(x0)
+        return seen[key]
+    return cached
+
+
 def analyse_pendulum_checkpoint(checkpoint, teacher_gains: tuple[float, float] | None = None,
                                 grid_resolution: int = 201, boundary_samples: int = 32,
                                 swing_up_episodes: int = 100, seed: int = 0,
@@ -157,18 +173,24 @@ def analyse_pendulum_checkpoint(checkpoint, teacher_gains: tuple[float, float] |
                       "certificate": certificate})
     # The balance mode, identified without labels: a certified stable upright equilibrium.
     upright = [k for k, (c, eq) in certificates.items() if eq["name"] == "upright"]
-    composition = None
+    composition = whole = None
     balance = None
     if upright:
         balance = upright[0]
         initial = spec.sample_initial_states(swing_up_episodes, seed + 20_000)
+        rollout = _cached(PendulumClosedLoop(SdnController(policy), spec).rollout)
         composition = sequential_composition(policy, balance, certificates[balance][0], grid,
                                              initial, spec,
-                                             "composition swing-ups" if progress else None
-                                             ).to_dict()
+                                             "composition swing-ups" if progress else None,
+                                             rollout).to_dict()
+        laws = [(m["parameters"]["kp"], m["parameters"]["kd"]) for m in modes]
+        whole = certify_hybrid_pendulum(policy.mode, laws, balance, rollout, spec,
+                                        episodes=swing_up_episodes, seed=seed,
+                                        grid_resolution=grid_resolution,
+                                        boundary_samples=boundary_samples).to_dict()
     learned = None
     if balance is not None:
         learned = (modes[balance]["parameters"]["kp"], modes[balance]["parameters"]["kd"])
     return {"checkpoint": str(policy.path), "modes": modes,
-            "sequential_composition": composition,
+            "sequential_composition": composition, "whole_controller": whole,
             "lqr_comparison": lqr_comparison(learned, teacher_gains, spec)}

@@ -65,7 +65,6 @@ from pydrake.systems.primitives import AffineSystem, Linearize
 
 from sdn_drake.pendulum import GYM_PENDULUM, PendulumSpec
 
-_DEBUG = False
 SPEED_SCALE = 4.0            # rad/s: the SDPs use s = w / SPEED_SCALE
 PROOF_BACKOFF = 0.99         # the proved level is this fraction of the largest one (and again)
 BACKOFF = 0.97               # step (2) works at this fraction of the certified level
@@ -273,11 +272,7 @@ def _solver_options() -> SolverOptions:
 
 
 def _solve(prog: MathematicalProgram):
-    result = ClarabelSolver().Solve(prog, None, _solver_options())
-    if _DEBUG:
-        d = result.get_solver_details()
-        print("solve", d.iterations, round(d.solve_time, 3), d.status, prog.num_vars())
-    return result
+    return ClarabelSolver().Solve(prog, None, _solver_options())
 
 
 def _status(result) -> str:

@@ -93,34 +93,65 @@ def mode_usage_figure(path, mode_usage, mode_labels, colour_index):
     _save(fig, path)
 
 
+def mode_roles(result: dict) -> dict[int, int]:
+    """Learned mode -> the pendulum's role (PUMP, SPIN, BALANCE index), found without labels:
+    the certified upright mode balances, one that injects energy pumps, one that removes it
+    spins; so that the stability figures use Figure 1's colours."""
+    roles = {}
+    for m in result["modes"]:
+        c = m["certificate"]
+        if c is not None and c["equilibrium"] == "upright":
+            roles[m["mode"]] = MODE_NAMES.index("balance")
+        elif m["energy"]["effect"] == "injects":
+            roles[m["mode"]] = MODE_NAMES.index("pump")
+        elif m["energy"]["effect"] == "removes":
+            roles[m["mode"]] = MODE_NAMES.index("spin")
+    return roles
+
+
+def _wrapped_curve(boundary):
+    boundary = np.asarray(boundary)
+    boundary = np.vstack([boundary, boundary[:1]])
+    theta = np.mod(boundary[:, 0], 2 * math.pi) - math.pi
+    speed = boundary[:, 1].copy()
+    jumps = np.flatnonzero(np.abs(np.diff(theta)) > math.pi) + 1   # the curve wraps at +-pi
+    return np.insert(theta, jumps, np.nan), np.insert(speed, jumps, np.nan)
+
+
 def certified_regions_figure(path, result: dict, policy):
-    """Every certificate's boundary over the SDN's mode map."""
+    """Every certificate's boundary over the SDN's mode map (modes in Figure 1's colours): the
+    per-mode ones of the unsaturated Taylor model, and the saturated balance certificate."""
+    roles = mode_roles(result)
     theta_up, theta_dot, grid = state_grid(301)
-    modes = policy.mode(grid).reshape(len(theta_dot), len(theta_up))
+    learned = policy.mode(grid)
+    modes = np.vectorize(lambda k: roles.get(int(k), int(k) % 3))(learned)
     fig = Figure(figsize=(7, 5), constrained_layout=True)
     ax = fig.subplots()
-    ax.pcolormesh(theta_up, theta_dot, modes, cmap=MODE_COLOURS, vmin=-0.5, vmax=2.5,
-                  shading="auto", alpha=0.55)
+    ax.pcolormesh(theta_up, theta_dot, modes.reshape(len(theta_dot), len(theta_up)),
+                  cmap=MODE_COLOURS, vmin=-0.5, vmax=2.5, shading="auto", alpha=0.55)
+    styles = iter([("k", "-"), ("#444444", ":"), ("#888888", "-.")])
     for m in result["modes"]:
         c = m["certificate"]
         if c is None:
             continue
-        boundary = np.array(c["boundary"])
-        boundary = np.vstack([boundary, boundary[:1]])
-        theta = np.mod(boundary[:, 0], 2 * math.pi) - math.pi
-        speed = boundary[:, 1].copy()
-        jumps = np.flatnonzero(np.abs(np.diff(theta)) > math.pi) + 1   # the curve wraps at +-pi
-        theta, speed = np.insert(theta, jumps, np.nan), np.insert(speed, jumps, np.nan)
-        ax.plot(theta, speed, "k-", lw=2, label=f"mode {m['mode']} certificate "
-                                                 f"({c['equilibrium']})")
+        colour, line = next(styles)
+        ax.plot(*_wrapped_curve(c["boundary"]), color=colour, ls=line, lw=2,
+                label=f"mode {m['mode']} ({c['equilibrium']}): unsaturated Taylor model")
+    whole = result.get("whole_controller")
+    if whole is not None and "boundary" in whole["balance"]:
+        ax.plot(*_wrapped_curve(whole["balance"]["boundary"]), color="#c2185b", ls="--", lw=2,
+                label="balance, saturated loop (SOS, exact saturation)")
     ax.set_xlabel(r"$\theta$ from upright (rad)")
     ax.set_ylabel(r"$\dot\theta$ (rad/s)")
     ax.set_title("certified regions of attraction over the SDN's mode map")
     handles, labels = ax.get_legend_handles_labels()
     for k in range(policy.num_modes):
-        handles.append(Rectangle((0, 0), 1, 1, color=MODE_COLOURS(k % 3), alpha=0.55))
-        labels.append(f"SDN picks mode {k}")
-    ax.legend(handles, labels, loc="upper right", fontsize=8)
+        role = roles.get(k)
+        handles.append(Rectangle((0, 0), 1, 1, color=MODE_COLOURS(role if role is not None
+                                                                  else k % 3), alpha=0.55))
+        labels.append(f"SDN picks mode {k}" + (f" ({MODE_NAMES[role]})" if role is not None
+                                               else ""))
+    ax.legend(handles, labels, loc="upper right", fontsize=7)
     _save(fig, path)
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from sdn_drake.analysis.arm import goal_stability
+from sdn_drake.analysis.arm import goal_certificates, goal_stability
 from sdn_drake.config import config_from_dict, config_to_dict
 from sdn_drake.demonstrations import Demonstrations
 from sdn_drake.diagrams.inspection import (DEFAULT_INSPECTION, InspectionSpec, ToolKinematics,
@@ -110,6 +110,7 @@ class InspectionResult:
     checkpoint: str
     rmse_deg: dict[str, float]
     goal_stability: list[dict]
+    goal_certificates: list[dict]
     goals_recovered: int
     num_goals: int
     sdn_seeds: list[GoalRestart]
@@ -314,6 +315,8 @@ def run_inspection_pipeline(out, config: InspectionPipelineConfig | None = None,
         result = InspectionResult(
             checkpoint="sdn.npz", rmse_deg=rmse,
             goal_stability=goal_stability(spec.law_family(), Policy(work / "sdn.npz").mode_table),
+            goal_certificates=goal_certificates(spec.law_family(),
+                                                Policy(work / "sdn.npz").mode_table),
             goals_recovered=chosen.goals_recovered, num_goals=spec.num_goals, sdn_seeds=rows,
             seeds_recovering_all_goals=int(sum(r.goals_recovered == spec.num_goals
                                                for r in rows)),

@@ -127,6 +127,7 @@ def pendulum_report(result, config) -> str:
                   f"{sc['switches_into_balance']} switches into balance land inside it, "
                   f"{pct(sc['switches_reaching'])} reach it before leaving balance, and "
                   f"{pct(sc['episodes_balanced'])} of episodes end balanced."]
+    lines += whole_controller_lines(m["stability"].get("whole_controller"))
     lines += ["",
               "## Figures", "",
               "- `controller_response.png`: (a) teacher torque over (θ, θ̇), (b) teacher and (c) "
@@ -183,6 +184,10 @@ def inspection_report(result, config) -> str:
               + "; ".join(f"mode {g['mode']}: {g['verdict']} (largest real part "
                           f"{g['max_real_eigenvalue']:.3f} 1/s)" for g in m["goal_stability"])
               + ".", "",
+              "Certificates: " + "; ".join(f"mode {c['mode']}: {c['verdict']}"
+                                           for c in m["goal_certificates"])
+              + (f". {m['goal_certificates'][0]['statement']}." if m["goal_certificates"] else ""),
+              "",
               "## Figures", "",
               "- `switching_sequence.png`: SDN switch probabilities and MDN mixture weights along "
               "the test sequence, with the teacher's goal (the paper's Figure 5).",
@@ -249,6 +254,7 @@ def stability_report(result: dict) -> str:
                   f"{_pct(sc['switches_inside'])} of them inside the certificate, "
                   f"{_pct(sc['switches_reaching'])} reaching it before leaving balance; "
                   f"{_pct(sc['episodes_balanced'])} of episodes end balanced."]
+    lines += whole_controller_lines(result.get("whole_controller"))
     lq = result["lqr_comparison"]
     lines += ["", "## Balance gains beside Drake's LQR", "", f"{lq['note']}.", "",
               "| law | gains [kp, kd] | closed-loop eigenvalues at upright |", "|---|---|---|"]
@@ -260,8 +266,66 @@ def stability_report(result: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def whole_controller_lines(whole: dict | None) -> list[str]:
+    """The 'controller as a whole' section: a verdict per part, with saturation in the proof."""
+    lines = ["", "## The controller as a whole (saturation in the proof)", ""]
+    if whole is None:
+        return lines + ["Not analysed: no mode has a certified upright equilibrium."]
+    lines += ["| part | verdict | reason |", "|---|---|---|"]
+    for part, row in whole["parts"].items():
+        lines.append(f"| {part.replace('_', ' ')} | {row['verdict']} | {row['reason']} |")
+    balance, composition = whole["balance"], whole["composition"]
+    if "certificate" in balance:
+        c = balance["certificate"]
+        lines += ["", f"- Saturated balance loop: V (a polynomial in e, w) at level {c['level']:.4g} "
+                  f"(limited by {c['limited_by']}), |e| ≤ {c['angle_bound_rad']} rad, area "
+                  f"{c['area_rad2_per_s']:.2f} rad²/s; {c['sin_model']}; {c['saturation']}; "
+                  f"solver {c['solver']}.",
+                  f"- Grid states where the SDN picks balance inside it: "
+                  f"{_pct(balance['balance_grid_inside_certificate'])} (inside the true region "
+                  f"of attraction, by simulation: "
+                  f"{_pct(balance['balance_grid_inside_true_roa_continuous'])})."]
+    if composition.get("entries_into_balance") is not None:
+        lines.append(f"- Switches into balance over {composition['episodes']} SDN swing-ups that "
+                     f"land inside it: {_pct(composition['entries_inside_fraction'])} of "
+                     f"{composition['entries_into_balance']}; samples of the switching surface "
+                     f"inside it: {_pct(composition['switching_surface_inside_fraction'])}.")
+    lines.append(f"- Swing-up (pump and spin): {whole['swing_up']['verdict']}. "
+                 f"{whole['swing_up']['reason']}")
+    return lines
+
+
 def _pct(x):
     return "–" if x is None else f"{x:.1%}"
+
+
+def whole_controller_lines(whole: dict | None) -> list[str]:
+    """The 'controller as a whole' section: a verdict per part, with saturation in the proof."""
+    lines = ["", "## The controller as a whole (saturation in the proof)", ""]
+    if whole is None:
+        return lines + ["Not analysed: no mode has a certified upright equilibrium."]
+    lines += ["| part | verdict | reason |", "|---|---|---|"]
+    for part, row in whole["parts"].items():
+        lines.append(f"| {part.replace('_', ' ')} | {row['verdict']} | {row['reason']} |")
+    balance, composition = whole["balance"], whole["composition"]
+    if "certificate" in balance:
+        c = balance["certificate"]
+        lines += ["", f"- Saturated balance loop: V (a polynomial in e, w) at level {c['level']:.4g} "
+                  f"(limited by {c['limited_by']}), |e| ≤ {c['angle_bound_rad']} rad, area "
+                  f"{c['area_rad2_per_s']:.2f} rad²/s; {c['sin_model']}; {c['saturation']}; "
+                  f"solver {c['solver']}.",
+                  f"- Grid states where the SDN picks balance inside it: "
+                  f"{_pct(balance['balance_grid_inside_certificate'])} (inside the true region "
+                  f"of attraction, by simulation: "
+                  f"{_pct(balance['balance_grid_inside_true_roa_continuous'])})."]
+    if composition.get("entries_into_balance") is not None:
+        lines.append(f"- Switches into balance over {composition['episodes']} SDN swing-ups that "
+                     f"land inside it: {_pct(composition['entries_inside_fraction'])} of "
+                     f"{composition['entries_into_balance']}; samples of the switching surface "
+                     f"inside it: {_pct(composition['switching_surface_inside_fraction'])}.")
+    lines.append(f"- Swing-up (pump and spin): {whole['swing_up']['verdict']}. "
+                 f"{whole['swing_up']['reason']}")
+    return lines
 
 
 def _pct(x):

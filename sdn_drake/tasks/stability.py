@@ -43,5 +43,9 @@ def stability_summary(stability: dict) -> dict:
                           "equilibrium": m["certificate"]["equilibrium"],
                           "area": m["certificate"]["area"],
                           "boundary_converged": m["certificate"]["check"]}})
+    whole = stability.get("whole_controller")
+    if whole is not None:
+        whole = {k: v for k, v in whole.items() if k != "balance"} | {"balance": {
+            k: v for k, v in whole["balance"].items() if k != "boundary"}}
     return {"modes": modes, "sequential_composition": stability["sequential_composition"],
-            "file": "stability/stability.json"}
+            "whole_controller": whole, "file": "stability/stability.json"}
