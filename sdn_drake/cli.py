@@ -29,6 +29,13 @@ class Interrupted(BaseException):
         self.signum = signum
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error (and exit status 2) instead of usage plus error."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -69,11 +76,12 @@ def _pipeline_options(p: argparse.ArgumentParser, restarts: str):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="sdn-drake", description=__doc__.split("\n")[0])
+    parser = _Parser(prog="sdn-drake", description=__doc__.split("\n")[0])
     parser.add_argument("--version", action="version", version=f"sdn-drake {__version__}")
     parser.add_argument("-v", "--verbose", action="count", default=0,
                         help="more log output (-v: info, -vv: debug; Drake's log too)")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
+                                parser_class=_Parser)
     _pipeline_options(sub.add_parser(
         "pendulum", help="record, identify and evaluate the pendulum teacher (make demo)"),
         "default 10; 2 with --quick")

@@ -16,7 +16,7 @@ import json
 from pathlib import Path
 from typing import TypeVar
 
-from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+from pydrake.common.yaml import yaml_dump, yaml_dump_typed, yaml_load, yaml_load_typed
 
 T = TypeVar("T")
 
@@ -48,12 +48,36 @@ def config_from_dict(schema: type[T], data, source: str) -> T:
     return config_from_yaml(schema, json.dumps(data), source)
 
 
+_LOAD_ERRORS = (RuntimeError, ValueError, TypeError, KeyError, AttributeError)
+
+
+def _failing_field(schema, data, prefix: str = "") -> str | None:
+    """The dotted name of the (innermost) field of ``data`` that ``schema`` refuses."""
+    if not isinstance(data, dict):
+        return None
+    types = {f.name: f.type for f in dataclasses.fields(schema)}
+    for name, value in data.items():
+        try:
+            yaml_load_typed(schema=schema, data=yaml_dump({name: value}))
+        except _LOAD_ERRORS:
+            inner = (_failing_field(types[name], value, f"{prefix}{name}.")
+                     if dataclasses.is_dataclass(types.get(name)) else None)
+            return inner or prefix + name
+    return None
+
+
 def config_from_yaml(schema: type[T], text: str, source: str) -> T:
-    """``schema`` filled from YAML text, then validated; ConfigError naming ``source``."""
+    """``schema`` filled from YAML text, then validated; ConfigError naming ``source`` and the
+    field."""
     try:
         config = yaml_load_typed(schema=schema, data=text)
-    except (RuntimeError, ValueError, TypeError, KeyError, AttributeError) as err:
-        raise ConfigError(f"{source}: not a valid {schema.__name__} ({err})") from err
+    except _LOAD_ERRORS as err:
+        try:
+            field = _failing_field(schema, yaml_load(data=text))
+        except _LOAD_ERRORS:
+            field = None
+        where = f" field {field!r}" if field else ""
+        raise ConfigError(f"{source}: not a valid {schema.__name__}{where} ({err})") from err
     return _checked(config, source)
 
 

@@ -3,7 +3,7 @@ import json
 import pytest
 
 from sdn_drake.tasks.inspection import InspectionPipelineConfig, run_inspection_pipeline
-from sdn_drake.tasks.sweep import run_inspection_sweep
+from sdn_drake.tasks.sweep import SweepError, run_inspection_sweep
 
 
 @pytest.fixture(scope="module")
@@ -46,3 +46,19 @@ def test_sweep_resumes_without_redoing_finished_runs(quick_inspection_run, tmp_p
             assert p.stat().st_mtime_ns == stamps[p.name]
     assert runs[0].is_file()
     assert (tmp_path / "rmse_kde.png").is_file() and (tmp_path / "sweep.md").is_file()
+
+
+@pytest.mark.slow
+def test_sweep_resume_redoes_corrupt_runs_and_refuses_other_settings(quick_inspection_run,
+                                                                   tmp_path, capsys):
+    out, _ = quick_inspection_run
+    data = out / "inspection_demonstrations.npz"
+    options = dict(repeats=1, workers=1, data_path=data, batch_sizes=(32,), progress=False)
+    run_inspection_sweep(tmp_path, epochs=1, **options)
+    runs = sorted((tmp_path / "runs").glob("*.json"))
+    runs[1].write_text('{"setting": ')                       # a run file cut short
+    run_inspection_sweep(tmp_path, epochs=1, **options)
+    assert str(runs[1]) in capsys.readouterr().out
+    assert json.loads(runs[1].read_text())["epochs"] == 1
+    with pytest.raises(SweepError, match="other settings"):
+        run_inspection_sweep(tmp_path, epochs=2, **options)

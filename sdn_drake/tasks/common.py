@@ -32,12 +32,13 @@ def _exit_with_parent(parent: int):
             os._exit(1)
 
 
-def _init_worker():
-    """One torch thread per worker, and an exit as soon as the parent process is gone (after a
-    SIGKILL, say), so that no worker outlives the command."""
+def _init_worker(parent: int):
+    """One torch thread per worker, and an exit as soon as the parent process ``parent`` is
+    gone (after a SIGKILL, say, even one before this worker finished starting), so that no
+    worker outlives the command."""
     import torch  # workers train with one thread each; the parent may never need torch
     torch.set_num_threads(1)
-    threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True).start()
+    threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True).start()
 
 
 def run_jobs(function: Callable, jobs: Iterable[tuple], workers: int,
@@ -52,7 +53,7 @@ def run_jobs(function: Callable, jobs: Iterable[tuple], workers: int,
     jobs = list(jobs)
     pool = ProcessPoolExecutor(max_workers=workers,
                                mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_init_worker)
+                               initializer=_init_worker, initargs=(os.getpid(),))
     try:
         futures = [pool.submit(function, *job) for job in jobs]
         for future in tqdm(futures, desc=progress, disable=progress is None, unit=unit):

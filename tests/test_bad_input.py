@@ -1,0 +1,273 @@
+"""The fixed bad-input list: one parametrised test per surface (checkpoints, demonstrations,
+Policy inputs, Drake systems, CLI output folders and errors), each asserting the exact error
+type and that the message names the file, field or port."""
+
+import json
+import math
+import os
+import subprocess
+import sys
+import zipfile
+
+import numpy as np
+import pytest
+
+import sdn_drake
+from sdn_drake.checkpoint import CheckpointError, read_checkpoint
+from sdn_drake.demonstrations import DemonstrationError, Demonstrations
+from sdn_drake.files import MARKER, OutputFolderError, atomic_output_dir, remove_stale_partials
+from sdn_drake.models.io import save_model
+from sdn_drake.models.networks import SwitchingDensityNetwork
+from sdn_drake.features import StateEncoderSpec
+from sdn_drake.pendulum import GYM_PENDULUM
+from sdn_drake.systems import PendulumEnergyTeacher, SdnController
+
+CLI = [sys.executable, "-m", "sdn_drake"]
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    path = tmp_path_factory.mktemp("ckpt") / "sdn.npz"
+    save_model(SwitchingDensityNetwork(StateEncoderSpec(), GYM_PENDULUM.law_family()), path)
+    return path
+
+
+def _rewrite(path, out, config=None, arrays=None, fmt="sdn-drake-checkpoint-v2"):
+    """A copy of checkpoint ``path`` at ``out`` with its config or arrays replaced."""
+    with np.load(path) as f:
+        stored = {k: f[k] for k in f.files}
+    if config is not None:
+        stored["config"] = np.array(config if isinstance(config, str) else json.dumps(config))
+    for name, value in (arrays or {}).items():
+        stored[f"array/{name}"] = value
+    stored["format"] = np.array(fmt)
+    np.savez(out, **stored)
+    return out
+
+
+def _config(path):
+    return read_checkpoint(path)[1]
+
+
+def _bad_checkpoints(path, tmp):
+    config = _config(path)
+    weight = np.load(path)["array/encoder.net.0.weight"]
+    yield "missing", tmp / "missing.npz", "no such checkpoint"
+    (tmp / "corrupt.npz").write_bytes(path.read_bytes()[:300])
+    yield "corrupt zip", tmp / "corrupt.npz", "corrupt checkpoint"
+    np.savez(tmp / "other.npz", x=np.zeros(3))
+    yield "not ours", tmp / "other.npz", "not an sdn-drake checkpoint"
+    yield "old format", _rewrite(path, tmp / "v1.npz", fmt="sdn-drake-checkpoint-v1"), \
+        "checkpoint-v1 is not read"
+    np.savez(tmp / "pickled.npz", format=np.array("sdn-drake-checkpoint-v2"),
+             config=np.array([{"model": "sdn"}], dtype=object))
+    yield "pickled", tmp / "pickled.npz", "Python objects"
+    yield "config not JSON", _rewrite(path, tmp / "json.npz", config="{nope"), "not JSON"
+    yield "config a list", _rewrite(path, tmp / "list.npz", config=[1, 2]), "config must be a mapping"
+    for field, value, message in (("model", "cnn", "config.model"),
+                                  ("num_modes", "3", "config.num_modes"),
+                                  ("num_modes", None, "config.num_modes"),
+                                  ("encoder", None, "config.encoder"),
+                                  ("family", [1], "config.family"),
+                                  ("target", "goal", "config.target")):
+        bad = dict(config, **{field: value})
+        yield f"{field}={value!r}", _rewrite(path, tmp / f"{field}.npz", config=bad), message
+    missing = {k: v for k, v in config.items() if k != "family"}
+    yield "missing field", _rewrite(path, tmp / "nofamily.npz", config=missing), "field 'family'"
+    wrong_type = dict(config, family=dict(config["family"], action_limit="two"))
+    yield "string for number", _rewrite(path, tmp / "str.npz", config=wrong_type), "config.family"
+    huge = dict(config, encoder={"type": "state", "hidden": [50_000_000, 16, 16]})
+    yield "5e7 hidden units", _rewrite(path, tmp / "huge.npz", config=huge), "has shape"
+    yield "complex weights", _rewrite(path, tmp / "complex.npz", arrays={
+        "encoder.net.0.weight": weight.astype(complex)}), "real floating point"
+    nan = weight.copy()
+    nan[0, 0] = np.nan
+    yield "NaN weights", _rewrite(path, tmp / "nan.npz", arrays={"encoder.net.0.weight": nan}), \
+        "'encoder.net.0.weight' holds NaN"
+    yield "wrong shape", _rewrite(path, tmp / "shape.npz", arrays={
+        "encoder.net.0.weight": weight[:5]}), "'encoder.net.0.weight' has shape"
+    yield "zero std", _rewrite(path, tmp / "std.npz", arrays={
+        "encoder.feature_std": np.zeros(3)}), "'encoder.feature_std' must be > 0"
+    with zipfile.ZipFile(tmp / "bomb.npz", "w", zipfile.ZIP_DEFLATED) as z:
+        with z.open("format.npy", "w") as f:
+            np.lib.format.write_array(f, np.array("sdn-drake-checkpoint-v2"))
+        with z.open("array/x.npy", "w", force_zip64=True) as f:
+            np.lib.format.write_array(f, np.zeros(2 ** 26))        # 512 MiB of zeros
+    yield "decompression bomb", tmp / "bomb.npz", "would expand to 512 MiB"
+
+
+def test_every_bad_checkpoint_gets_a_clear_checkpoint_error(checkpoint, tmp_path):
+    cases = list(_bad_checkpoints(checkpoint, tmp_path))
+    assert len(cases) >= 20
+    for name, path, message in cases:
+        with pytest.raises(CheckpointError) as err:
+            sdn_drake.load(path)
+        text = str(err.value)
+        assert str(path) in text, (name, text)
+        assert message in text, (name, text)
+        assert "allow_pickle" not in text, (name, text)
+
+
+def _demo_arrays(n=12):
+    rng = np.random.default_rng(0)
+    return dict(states=rng.normal(size=(n, 2)), actions=rng.normal(size=(n, 1)),
+                time=np.tile(np.arange(n // 2) * 0.05, 2), episode=np.repeat([0, 1], n // 2))
+
+
+@pytest.mark.parametrize("change,message", [
+    (lambda d: d.update(actions=d["actions"][:5]), "actions has 5 rows"),
+    (lambda d: d.update(states=d["states"][:, :1]), "columns"),
+    (lambda d: d["states"].__setitem__((4, 1), np.nan), "states has NaN or inf (first at row 4)"),
+    (lambda d: d["time"].__setitem__(3, 0.0), "row 3"),
+    (lambda d: d.update(episode=np.array([0, 0, 1, 1, 0, 0, 0, 0, 1, 1, 1, 1])), "contiguous"),
+    (lambda d: d.update(teacher_mode=np.r_[np.zeros(11), np.nan]), "teacher_mode must hold"),
+    (lambda d: d.update(images=np.zeros((12, 4, 4, 3))), "images must be uint8"),
+    (lambda d: d.update(states=d["states"].astype(complex)), "real numbers"),
+    (lambda d: d.update(metadata=[1]), "metadata must be a dict"),
+])
+def test_bad_demonstrations_are_refused(change, message):
+    arrays = _demo_arrays()
+    change(arrays)
+    with pytest.raises(DemonstrationError, match="demonstrations: .*" + _escape(message)):
+        Demonstrations(**arrays)
+
+
+def _escape(text):
+    import re
+    return re.escape(text)
+
+
+def test_bad_demonstration_files_name_the_file(tmp_path):
+    path = tmp_path / "d.npz"
+    Demonstrations(**_demo_arrays()).save(path)
+    stored = dict(np.load(path))
+    stored["metadata"] = np.array("{broken")
+    np.savez(path, **stored)
+    with pytest.raises(DemonstrationError, match=f"{path}: metadata is not JSON"):
+        Demonstrations.load(path)
+    stored["metadata"] = np.array("{}")
+    stored["time"] = stored["time"][::-1].copy()
+    np.savez(path, **stored)
+    with pytest.raises(DemonstrationError, match=f"{path}: time must increase"):
+        Demonstrations.load(path)
+
+
+@pytest.mark.parametrize("call,message", [
+    (lambda p: p.act([0.1, 0.2, 0.3]), "with 2 entries"),
+    (lambda p: p.act([np.nan, 0.0]), "NaN"),
+    (lambda p: p.act(["a", "b"]), "real numbers"),
+    (lambda p: p.mode(np.zeros((5, 3))), "with 2 entries"),
+    (lambda p: p.parameters(-1), "mode must be an integer in [0, 3)"),
+    (lambda p: p.parameters(3), "mode must be an integer in [0, 3)"),
+    (lambda p: p.parameters(True), "mode must be an integer"),
+    (lambda p: p.parameters(1.0), "mode must be an integer"),
+    (lambda p: p.check_image(np.zeros((64, 64, 3), np.uint8)), "state-input checkpoint"),
+])
+def test_bad_policy_inputs(checkpoint, call, message):
+    with pytest.raises(ValueError, match=_escape(message)):
+        call(sdn_drake.load(checkpoint))
+
+
+@pytest.mark.parametrize("make", [lambda c: SdnController(c), lambda c: PendulumEnergyTeacher()])
+def test_drake_systems_refuse_non_finite_states_naming_the_port(checkpoint, make):
+    controller = make(checkpoint)
+    context = controller.CreateDefaultContext()
+    controller.GetInputPort("state").FixValue(context, [math.inf, 0.0])
+    with pytest.raises(ValueError, match="input port 'state'.*NaN or inf"):
+        controller.EvalUniquePeriodicDiscreteUpdate(context)
+
+
+# ------------------------------------------------------------------ CLI and output folders
+def _cli(*args, cwd=None):
+    return subprocess.run([*CLI, *map(str, args)], capture_output=True, text=True, cwd=cwd,
+                          timeout=120, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+
+
+def _one_line_error(result, *fragments):
+    assert result.returncode == 2, result
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in result.stderr, result.stderr
+    for fragment in fragments:
+        assert fragment in lines[0], lines[0]
+
+
+def test_output_folders_that_would_hurt_are_refused(checkpoint, tmp_path):
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "thesis.tex").write_text("x")
+    a_file = tmp_path / "f.txt"
+    a_file.write_text("keep me")
+    run_folder = checkpoint.parent
+    cases = [
+        (["pendulum", "--quick", "--out", mine], ["did not create", "--force"]),
+        (["pendulum", "--quick", "--out", a_file], ["not a folder"]),
+        (["pendulum", "--quick", "--out", ""], ["current directory"]),
+        (["pendulum", "--quick", "--out", "."], ["current directory"]),
+        (["pendulum", "--quick", "--out", a_file / "sub"], ["is a file"]),
+        (["analyse", checkpoint, "--out", run_folder], ["holds this command's input"]),
+        (["pendulum", "--quick", "--seed", "-1", "--out", tmp_path / "x"], ["--seed"]),
+        (["pendulum", "--config", tmp_path / "none.yaml", "--out", tmp_path / "x"],
+         ["none.yaml", "cannot read"]),
+        (["analyse", tmp_path / "nope.npz", "--out", tmp_path / "y"], ["no such checkpoint"]),
+    ]
+    for args, fragments in cases:
+        _one_line_error(_cli(*args, cwd=tmp_path), *fragments)
+    assert (mine / "thesis.tex").read_text() == "x" and a_file.read_text() == "keep me"
+    assert checkpoint.is_file()
+    assert not [p for p in tmp_path.iterdir() if ".partial-" in p.name]
+
+
+def test_a_bad_config_file_is_one_line_naming_the_field(tmp_path):
+    config = tmp_path / "c.yaml"
+    config.write_text("seed: 0\nsdn:\n  epochs: many\n")
+    _one_line_error(_cli("pendulum", "--config", config, "--out", tmp_path / "o"),
+                    str(config), "epochs")
+    config.write_text("num_seeds: 0\n")
+    _one_line_error(_cli("pendulum", "--config", config, "--out", tmp_path / "o"),
+                    "num_seeds must be >= 1")
+
+
+def test_printed_config_is_a_valid_config_file(tmp_path):
+    printed = _cli("inspection", "--print-config", "--quick")
+    assert printed.returncode == 0
+    (tmp_path / "c.yaml").write_text(printed.stdout)
+    again = _cli("inspection", "--print-config", "--config", tmp_path / "c.yaml")
+    assert again.returncode == 0 and again.stdout == printed.stdout
+
+
+def test_sdn_drake_folders_are_replaced_and_others_need_force(tmp_path):
+    out = tmp_path / "run"
+    with atomic_output_dir(out) as work:
+        (work / "a.txt").write_text("first")
+    assert (out / MARKER).is_file() and (out / "a.txt").read_text() == "first"
+    with pytest.raises(RuntimeError):
+        with atomic_output_dir(out) as work:
+            (work / "a.txt").write_text("half-written")
+            raise RuntimeError("stop")
+    assert (out / "a.txt").read_text() == "first"
+    with atomic_output_dir(out) as work:
+        (work / "b.txt").write_text("second")
+    assert not (out / "a.txt").exists() and (out / "b.txt").read_text() == "second"
+    theirs = tmp_path / "theirs"
+    theirs.mkdir()
+    (theirs / "notes").write_text("n")
+    with pytest.raises(OutputFolderError, match="did not create"):
+        with atomic_output_dir(theirs):
+            pass
+    with atomic_output_dir(theirs, force=True) as work:
+        (work / "c.txt").write_text("forced")
+    assert (theirs / "c.txt").is_file()
+    assert oct((out / "b.txt").stat().st_mode & 0o777) != "0o600"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run", "theirs"]
+
+
+def test_stale_partial_folders_of_dead_processes_are_removed(tmp_path):
+    out = tmp_path / "run"
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True).stdout.strip()
+    stale = tmp_path / f".run.partial-{dead}-abc"
+    live = tmp_path / f".run.partial-{os.getpid()}-abc"
+    stale.mkdir()
+    live.mkdir()
+    remove_stale_partials(out)
+    assert not stale.exists() and live.exists()
