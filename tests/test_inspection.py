@@ -117,7 +117,9 @@ def test_goals_reached_in_order_counts_the_tour():
     path = np.array([[0.0, 0.0], [0.5, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 0.0], [1.0, 1.0]])
     states = np.hstack([path, np.zeros_like(path)])
     count, sequence = goals_reached_in_order(states, goals, 0.01)
-    assert sequence == [0, 1, 2, 0, 2] and count == 4
+    assert sequence == [0, 1, 2, 0, 2] and count == 4          # 0, 1, 2, 0 follow the tour
+    shifted = np.hstack([path[[3, 0, 2, 3]], np.zeros((4, 2))])
+    assert goals_reached_in_order(shifted, goals, 0.01) == (4, [2, 0, 1, 2])   # starts at 2
 
 
 def test_image_policy_rejects_wrong_image(tmp_path):

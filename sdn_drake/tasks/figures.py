@@ -156,15 +156,22 @@ def certified_regions_figure(path, result: dict, policy):
 
 
 def eigenvalue_figure(path, result: dict):
-    """Closed-loop eigenvalues of each mode at each of its equilibria."""
-    fig = Figure(figsize=(6, 4.5), constrained_layout=True)
+    """Closed-loop eigenvalues of each mode at each of its equilibria (colour: the mode's role,
+    marker: the equilibrium)."""
+    roles = mode_roles(result)
+    fig = Figure(figsize=(6.5, 4.5), constrained_layout=True)
     ax = fig.subplots()
-    markers = {"upright": "o", "hanging": "s"}
+    markers = iter("osD^v<>p")
     for m in result["modes"]:
+        role = roles.get(m["mode"])
+        colour = MODE_COLOURS(role if role is not None else m["mode"] % 3)
         for eq in m["equilibria"]:
             e = np.array(eq["eigenvalues"])
-            ax.scatter(e[:, 0], e[:, 1], marker=markers[eq["name"]], s=50,
-                       label=f"mode {m['mode']} at {eq['name']}")
+            name = f" ({MODE_NAMES[role]})" if role is not None else ""
+            ax.scatter(e[:, 0], e[:, 1], marker=next(markers), s=60, color=colour,
+                       edgecolors="k", alpha=0.8,
+                       label=f"mode {m['mode']}{name} at {eq['name']}, "
+                             f"θ* = {eq['state'][0]:+.2f} rad")
     ax.axvline(0, color="k", lw=0.8)
     ax.set_xlabel("real part (1/s)")
     ax.set_ylabel("imaginary part (1/s)")
@@ -174,20 +181,26 @@ def eigenvalue_figure(path, result: dict):
 
 
 # ------------------------------------------------------------------------------ inspection
-def switching_sequence_figure(path, sdn, mdn, test_images, teacher_modes):
+def switching_sequence_figure(path, sdn, mdn, test_images, teacher_modes, period: float,
+                              goal_names, goal_colours):
     """The paper's Figure 5: SDN switch probabilities and MDN mixture weights along the test
-    sequence, with the teacher's goal."""
-    fig = Figure(figsize=(10, 6), constrained_layout=True)
+    sequence (time in s), with the teacher's goal; colours are the goals' components."""
+    fig = Figure(figsize=(10, 6.5), constrained_layout=True)
     axes = fig.subplots(3, 1, sharex=True)
-    for ax, policy, title in ((axes[0], sdn, "SDN switch probabilities"),
-                              (axes[1], mdn, "MDN mixture weights")):
+    times = np.arange(len(test_images)) * period
+    colours = [goal_colours[k % len(goal_colours)] for k in range(len(goal_names))]
+    for ax, policy, title in ((axes[0], sdn, "SDN switch probabilities (mode k)"),
+                              (axes[1], mdn, "MDN mixture weights (component k)")):
         p = policy.switch_probabilities(test_images)
-        ax.stackplot(np.arange(len(p)), p.T)
+        ax.stackplot(times, p.T, colors=colours[:p.shape[1]],
+                     labels=[f"{k}" for k in range(p.shape[1])])
         ax.set_ylabel("weight")
         ax.set_title(title)
-    axes[2].step(np.arange(len(test_images)), teacher_modes, where="post", color="k")
+        ax.legend(loc="upper right", fontsize=7, ncol=p.shape[1], title="k")
+    axes[2].step(times, teacher_modes, where="post", color="k")
+    axes[2].set_yticks(range(len(goal_names)), goal_names, fontsize=7)
     axes[2].set_ylabel("teacher goal")
-    axes[2].set_xlabel("test frame")
+    axes[2].set_xlabel("time in the test half (s)")
     _save(fig, path)
 
 
@@ -227,7 +240,12 @@ def rollouts_in_image_figure(path, sdn, test_images, test_states, spec, steps: i
             q = q + spec.control_period * v
             path_q.append(q.copy())
         px = project_to_image(fk(np.array(path_q)), spec)
-        ax.plot(px[:, 0], px[:, 1], "-", lw=1)
+        line, = ax.plot(px[:, 0], px[:, 1], "-", lw=1)
+        ax.plot(*px[0], "o", ms=3, color=line.get_color())
+        ax.plot(*px[-1], "x", ms=5, color=line.get_color())
+    ax.plot([], [], "ko", ms=3, label="start (tool point)")
+    ax.plot([], [], "kx", ms=5, label="after 1.5 s")
+    ax.legend(loc="lower left", fontsize=8)
     ax.set_title("rollouts from predicted goals (tool point)")
     ax.axis("off")
     _save(fig, path)

@@ -141,7 +141,8 @@ def goals_recovered(learned, true, tolerance_deg: float = reports.GOAL_RECOVERED
 
 def goals_reached_in_order(states, goals, tolerance: float) -> tuple[int, list[int]]:
     """The goals a trajectory came within ``tolerance`` of (max over joints), in time order, and
-    how many of the tour 0, 1, 2, ... it reached in order."""
+    the longest run of them that follows the tour's order (k, k + 1, ... mod K), wherever the
+    run starts (a closed loop started at the last goal begins its tour there)."""
     n = goals.shape[1]
     distance = np.max(np.abs(states[:, None, :n] - goals[None]), -1)       # (T, K)
     sequence = []
@@ -149,12 +150,11 @@ def goals_reached_in_order(states, goals, tolerance: float) -> tuple[int, list[i
         near = np.flatnonzero(row < tolerance)
         if len(near) and (not sequence or sequence[-1] != int(near[0])):
             sequence.append(int(near[0]))
-    expected, count = 0, 0
-    for g in sequence:
-        if g == expected % len(goals):
-            count += 1
-            expected += 1
-    return count, sequence
+    best = run = 0
+    for i, g in enumerate(sequence):
+        run = run + 1 if i and g == (sequence[i - 1] + 1) % len(goals) else 1
+        best = max(best, run)
+    return best, sequence
 
 
 # ----------------------------------------------------------------------------- workers
@@ -260,7 +260,9 @@ def figures_stage(work: Path, test: Demonstrations, goals: np.ndarray, spec: Ins
     sdn = Policy(work / "sdn.npz")
     mdn = Policy(work / "checkpoints" / "mdn.npz")
     figures.switching_sequence_figure(work / "switching_sequence.png", sdn, mdn, test.images,
-                                      test.teacher_mode)
+                                      test.teacher_mode, spec.control_period,
+                                      [c.name for c in spec.components],
+                                      [c.rgba[:3] for c in spec.components])
     figures.goals_in_image_figure(work / "goals_in_image.png", test.images[0], goals,
                                   sdn.mode_table, spec)
     figures.rollouts_in_image_figure(work / "rollouts_in_image.png", sdn, test.images,
