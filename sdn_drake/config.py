@@ -99,3 +99,12 @@ def dump_config(config) -> str:
 def config_to_dict(config) -> dict:
     """A JSON-ready dict of a config dataclass (for metrics and checkpoints)."""
     return json.loads(json.dumps(dataclasses.asdict(config)))
+
+
+def check_seed_and_counts(config, *names: str):
+    """ValueError unless ``config.seed`` >= 0 and every named count is >= 1."""
+    if config.seed < 0:
+        raise ValueError(f"seed must be >= 0, got {config.seed}")
+    for name in names:
+        if getattr(config, name) < 1:
+            raise ValueError(f"{name} must be >= 1, got {getattr(config, name)}")

@@ -26,7 +26,8 @@ from sdn_drake.analysis.certificates import (TAYLOR_DEGREE, TRUSTED_ANGLE, certi
                                              check_certificate, region_of_attraction)
 from sdn_drake.analysis.composition import energy_effect, sequential_composition
 from sdn_drake.analysis.hybrid_certificate import certify_hybrid_pendulum
-from sdn_drake.analysis.stability import classify, find_equilibrium, linearize_closed_loop
+from sdn_drake.analysis.stability import (classify, find_equilibrium, linearize_closed_loop,
+                                          quiet_solver_logs)
 from sdn_drake.checkpoint import CheckpointError
 from sdn_drake.diagrams.fixed_mode import pendulum_mode_loop, pendulum_parameters
 from sdn_drake.diagrams.pendulum import PendulumClosedLoop, set_pendulum_parameters
@@ -140,7 +141,13 @@ def analyse_pendulum_checkpoint(checkpoint, teacher_gains: tuple[float, float] |
                                 spec: PendulumSpec = GYM_PENDULUM,
                                 progress: bool = False) -> dict:
     """The whole analysis of one pendulum SDN checkpoint, as the dict of ``stability.json``."""
-    policy = as_policy(checkpoint)
+    with quiet_solver_logs():
+        return _analyse(as_policy(checkpoint), teacher_gains, grid_resolution,
+                        boundary_samples, swing_up_episodes, seed, spec, progress)
+
+
+def _analyse(policy, teacher_gains, grid_resolution, boundary_samples, swing_up_episodes, seed,
+             spec, progress) -> dict:
     check_pendulum_checkpoint(policy)
     _, _, grid = state_grid(grid_resolution)
     modes, certificates = [], {}

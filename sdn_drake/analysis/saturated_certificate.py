@@ -63,6 +63,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import AffineSystem, Linearize
 
+from sdn_drake.diagrams.pendulum import set_pendulum_parameters
 from sdn_drake.pendulum import GYM_PENDULUM, PendulumSpec
 
 SPEED_SCALE = 4.0            # rad/s: the SDPs use s = w / SPEED_SCALE
@@ -416,18 +417,10 @@ def linearized_balance_matrix(kp: float, kd: float, spec: PendulumSpec = GYM_PEN
     builder.Connect(law.get_output_port(), plant.get_input_port())
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
-    _set_parameters(plant, plant.GetMyMutableContextFromRoot(context), spec)
+    set_pendulum_parameters(plant, plant.GetMyMutableContextFromRoot(context), spec)
     context.SetContinuousState([math.pi, 0.0])
     return Linearize(diagram, context).A()
 
-
-def _set_parameters(plant: PendulumPlant, plant_context, spec: PendulumSpec):
-    params = plant.get_mutable_parameters(plant_context)
-    p = spec.drake_parameters()
-    params.set_mass(p["mass"])
-    params.set_length(p["length"])
-    params.set_gravity(p["gravity"])
-    params.set_damping(p["damping"])
 
 
 def _default_targets(kp, kd, spec, options) -> np.ndarray:
@@ -608,7 +601,7 @@ def simulate_balance(kp: float, kd: float, x0, duration: float,
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
     plant_context = plant.GetMyMutableContextFromRoot(context)
-    _set_parameters(plant, plant_context, spec)
+    set_pendulum_parameters(plant, plant_context, spec)
     plant_context.SetContinuousState(np.asarray(x0, dtype=float))
     simulator.get_mutable_integrator().set_target_accuracy(1e-8)
     simulator.Initialize()

@@ -5,8 +5,8 @@ support AutoDiff scalar conversion (Drake's primitives and plants do; Python Lea
 which is why the analysis builds its loops from primitives).
 """
 
-from __future__ import annotations
-
+import contextlib
+import logging
 from typing import Callable
 
 import numpy as np
@@ -14,6 +14,19 @@ from pydrake.solvers import MathematicalProgram, Solve
 from pydrake.systems.primitives import Linearize
 
 STABILITY_TOLERANCE = 1e-9
+
+
+@contextlib.contextmanager
+def quiet_solver_logs():
+    """Holds back Drake's INFO messages (e.g. "Clarabel returns InsufficientProgress", which
+    the certificate searches expect and handle) for the duration; warnings still show."""
+    logger = logging.getLogger("drake")
+    level = logger.level
+    logger.setLevel(max(level, logging.WARNING))
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
 
 
 def find_equilibrium(diagram, configure_context: Callable, guess, lower, upper):

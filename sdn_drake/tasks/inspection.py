@@ -17,7 +17,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from sdn_drake.analysis.arm import goal_certificates, goal_stability
-from sdn_drake.config import config_from_dict, config_to_dict
+from sdn_drake.config import check_seed_and_counts, config_from_dict, config_to_dict
 from sdn_drake.demonstrations import Demonstrations
 from sdn_drake.diagrams.inspection import (DEFAULT_INSPECTION, InspectionSpec, ToolKinematics,
                                            build_inspection_diagram, inspection_goals,
@@ -73,11 +73,7 @@ class InspectionPipelineConfig:
         self.validate()
 
     def validate(self):
-        if self.seed < 0:
-            raise ValueError(f"seed must be >= 0, got {self.seed}")
-        for name in ("num_seeds", "tours", "workers"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        check_seed_and_counts(self, "num_seeds", "tours", "workers")
         if not self.closed_loop_tours > 0:
             raise ValueError("closed_loop_tours must be > 0")
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sdn_drake.config import config_to_dict
+from sdn_drake.config import check_seed_and_counts, config_to_dict
 from sdn_drake.demonstrations import Demonstrations
 from sdn_drake.diagrams.pendulum import (PendulumClosedLoop, evaluate_closed_loop,
                                          record_demonstrations)
@@ -60,12 +60,8 @@ class PendulumPipelineConfig:
         self.validate()
 
     def validate(self):
-        if self.seed < 0:
-            raise ValueError(f"seed must be >= 0, got {self.seed}")
-        for name in ("num_seeds", "num_samples", "demo_episode_steps", "eval_episodes",
-                     "stability_episodes", "workers"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        check_seed_and_counts(self, "num_seeds", "num_samples", "demo_episode_steps",
+                              "eval_episodes", "stability_episodes", "workers")
         if not (self.action_noise >= 0 and self.demo_start_speed >= 0):
             raise ValueError("action_noise and demo_start_speed must be >= 0")
 

@@ -299,39 +299,6 @@ def _pct(x):
     return "–" if x is None else f"{x:.1%}"
 
 
-def whole_controller_lines(whole: dict | None) -> list[str]:
-    """The 'controller as a whole' section: a verdict per part, with saturation in the proof."""
-    lines = ["", "## The controller as a whole (saturation in the proof)", ""]
-    if whole is None:
-        return lines + ["Not analysed: no mode has a certified upright equilibrium."]
-    lines += ["| part | verdict | reason |", "|---|---|---|"]
-    for part, row in whole["parts"].items():
-        lines.append(f"| {part.replace('_', ' ')} | {row['verdict']} | {row['reason']} |")
-    balance, composition = whole["balance"], whole["composition"]
-    if "certificate" in balance:
-        c = balance["certificate"]
-        lines += ["", f"- Saturated balance loop: V (a polynomial in e, w) at level {c['level']:.4g} "
-                  f"(limited by {c['limited_by']}), |e| ≤ {c['angle_bound_rad']} rad, area "
-                  f"{c['area_rad2_per_s']:.2f} rad²/s; {c['sin_model']}; {c['saturation']}; "
-                  f"solver {c['solver']}.",
-                  f"- Grid states where the SDN picks balance inside it: "
-                  f"{_pct(balance['balance_grid_inside_certificate'])} (inside the true region "
-                  f"of attraction, by simulation: "
-                  f"{_pct(balance['balance_grid_inside_true_roa_continuous'])})."]
-    if composition.get("entries_into_balance") is not None:
-        lines.append(f"- Switches into balance over {composition['episodes']} SDN swing-ups that "
-                     f"land inside it: {_pct(composition['entries_inside_fraction'])} of "
-                     f"{composition['entries_into_balance']}; samples of the switching surface "
-                     f"inside it: {_pct(composition['switching_surface_inside_fraction'])}.")
-    lines.append(f"- Swing-up (pump and spin): {whole['swing_up']['verdict']}. "
-                 f"{whole['swing_up']['reason']}")
-    return lines
-
-
-def _pct(x):
-    return "–" if x is None else f"{x:.1%}"
-
-
 def sweep_report(rows: list[dict]) -> str:
     """sweep.md from the sweep's summary rows."""
     lines = ["# Ablation: batch size × temperature annealing × cross-entropy regulariser", "",
