@@ -2,7 +2,9 @@
 
 A demonstration set is N samples at the control rate: joint states, the applied actions, time and
 episode index, optionally camera images, the teacher's mode (ground truth for evaluation only:
-no training loss, initialisation or restart choice ever reads it) and JSON metadata. It is stored
+no training loss, initialisation or restart choice ever reads it), optional named per-sample
+arrays (``extras``: quantities logged beside the state that no controller reads, such as a
+suitcase lid's angle) and JSON metadata. It is stored
 as one ``.npz`` of plain arrays read with ``allow_pickle=False``: loading never runs code from
 the file.
 """
@@ -17,6 +19,7 @@ from sdn_drake.files import atomic_write, read_npz
 FORMAT = "sdn-drake-demonstrations-v2"
 _READABLE = (FORMAT, "sdn-drake-demonstrations-v1")
 _ARRAYS = ("states", "actions", "time", "episode", "teacher_mode", "images")
+_EXTRA = "extra."
 
 
 class DemonstrationError(ValueError):
@@ -42,6 +45,8 @@ class Demonstrations:
         episode: (N,) episode index; each episode's samples are contiguous.
         teacher_mode: (N,) the demonstrator's mode, or None (evaluation only).
         images: (N, H, W, 3) uint8 RGB camera frames, or None.
+        extras: named (N, ...) real arrays logged per sample (evaluation only; units in the
+            recorder's docstring), selected and concatenated with the rows.
         metadata: JSON-serialisable dict (plant, demonstrator, seed, package version, ...).
     """
 
@@ -52,6 +57,7 @@ class Demonstrations:
     teacher_mode: np.ndarray | None = None
     images: np.ndarray | None = None
     metadata: dict = field(default_factory=dict)
+    extras: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self):
         self.validate()
@@ -120,6 +126,20 @@ class Demonstrations:
             row = _first_bad_row(backwards) + 1
             raise DemonstrationError(f"{source}: time must increase within an episode; row "
                                      f"{row} (t = {self.time[row]} s) does not")
+        if not isinstance(self.extras, dict):
+            raise DemonstrationError(f"{source}: extras must be a dict of arrays, got "
+                                     f"{type(self.extras).__name__}")
+        extras = {}
+        for name, value in self.extras.items():
+            if not isinstance(name, str) or not name.isidentifier():
+                raise DemonstrationError(f"{source}: extras names must be identifiers, got "
+                                         f"{name!r}")
+            array = real(f"extras[{name!r}]", value)
+            if array.ndim == 0 or len(array) != n_samples:
+                raise DemonstrationError(f"{source}: extras[{name!r}] has shape {array.shape}, "
+                                         f"expected {n_samples} rows")
+            extras[name] = array
+        self.extras = extras
         if not isinstance(self.metadata, dict):
             raise DemonstrationError(f"{source}: metadata must be a dict, got "
                                      f"{type(self.metadata).__name__}")
@@ -161,12 +181,38 @@ class Demonstrations:
             return None if value is None else value[rows]
         return Demonstrations(self.states[rows], self.actions[rows], self.time[rows],
                               self.episode[rows], pick(self.teacher_mode), pick(self.images),
-                              dict(self.metadata))
+                              dict(self.metadata),
+                              {name: value[rows] for name, value in self.extras.items()})
+
+    @classmethod
+    def concatenate(cls, parts: list["Demonstrations"]) -> "Demonstrations":
+        """One set of several, rows in order (episode indices kept: give each part its own);
+        images, teacher modes and extras must be present in all parts or none; the first
+        part's metadata."""
+        if not parts:
+            raise DemonstrationError("concatenate needs at least one Demonstrations")
+
+        def join(name):
+            values = [getattr(p, name) for p in parts]
+            if all(v is None for v in values):
+                return None
+            if any(v is None for v in values):
+                raise DemonstrationError(f"concatenate: {name} is present in some parts only")
+            return np.concatenate(values)
+
+        names = list(parts[0].extras)
+        if any(list(p.extras) != names for p in parts):
+            raise DemonstrationError("concatenate: the parts have different extras")
+        return cls(*(np.concatenate([getattr(p, name) for p in parts])
+                     for name in ("states", "actions", "time", "episode")),
+                   join("teacher_mode"), join("images"), dict(parts[0].metadata),
+                   {name: np.concatenate([p.extras[name] for p in parts]) for name in names})
 
     def save(self, path):
         """Writes one compressed ``.npz`` atomically (temporary file, then rename)."""
         arrays = {name: getattr(self, name) for name in _ARRAYS
                   if getattr(self, name) is not None}
+        arrays.update({_EXTRA + name: value for name, value in self.extras.items()})
 
         def write(tmp):
             with open(tmp, "wb") as f:
@@ -191,7 +237,10 @@ class Demonstrations:
         except json.JSONDecodeError as err:
             raise DemonstrationError(f"{path}: metadata is not JSON ({err})") from err
         try:
-            return cls(**{name: data.get(name) for name in _ARRAYS}, metadata=metadata)
+            extras = {name.removeprefix(_EXTRA): data[name] for name in data
+                      if name.startswith(_EXTRA)}
+            return cls(**{name: data.get(name) for name in _ARRAYS}, metadata=metadata,
+                       extras=extras)
         except DemonstrationError as err:
             raise DemonstrationError(f"{path}: {str(err).removeprefix('demonstrations: ')}") \
                 from err

@@ -168,17 +168,24 @@ class Policy:
     def law_parameters(self, observation) -> np.ndarray:
         """The packed parameters of the law that acts (P,) or (B, P): the active SDN mode's,
         the regressor's prediction, or the most probable MDN component's."""
+        return self.mode_and_law_parameters(observation)[1]
+
+    def mode_and_law_parameters(self, observation):
+        """(:meth:`mode`, :meth:`law_parameters`) of an observation, encoded once."""
         if self.target != "law":
             raise ValueError(f"{self.path} predicts actions directly: it has no law parameters")
         out, _ = self._encode(observation)
         if self.model == "sdn":
-            return self.mode_table[out.argmax(-1)]
-        if self.model == "regressor":
-            return out + self._offset
-        k = self.num_modes
-        params = out[..., k:].reshape(out.shape[:-1] + (k, -1)) + self._offset
-        return np.take_along_axis(params, out[..., :k].argmax(-1)[..., None, None],
-                                  axis=-2)[..., 0, :]
+            mode = out.argmax(-1)
+            params = self.mode_table[mode]
+        elif self.model == "regressor":
+            mode, params = np.zeros(out.shape[:-1], dtype=int), out + self._offset
+        else:
+            k = self.num_modes
+            mode = out[..., :k].argmax(-1)
+            table = out[..., k:].reshape(out.shape[:-1] + (k, -1)) + self._offset
+            params = np.take_along_axis(table, mode[..., None, None], axis=-2)[..., 0, :]
+        return (mode if mode.ndim else int(mode)), params
 
     def action(self, state, image=None) -> np.ndarray:
         """Saturated action (..., n) for state(s) (..., 2n) (and, for image models, the

@@ -1,11 +1,18 @@
-"""Drake LeafSystems: the teachers, the learned SDN controller, baseline policies, one fixed law."""
+"""Drake LeafSystems: the teachers and demonstrators, the learned SDN controller, baseline
+policies, one fixed law."""
 
 from sdn_drake.systems.inspection_teacher import InspectionTeacher
-from sdn_drake.systems.learned import PolicyController, SdnController, as_policy, controller_for
+from sdn_drake.systems.kinesthetic import (DemonstrationNoise, DemonstrationPlan,
+                                           KinestheticDemonstrator, sample_plan)
+from sdn_drake.systems.learned import (LawPolicyController, PolicyController, SdnController,
+                                       as_policy, controller_for)
 from sdn_drake.systems.sampled_law_controller import FixedLawController, SampledLawController
+from sdn_drake.systems.suitcase_oracle import OracleSwitchController
 from sdn_drake.systems.teacher import (BALANCE, MODE_NAMES, PUMP, SPIN, EnergyTeacherGains,
                                        PendulumEnergyTeacher, teacher_mode)
 
 __all__ = ["InspectionTeacher", "SampledLawController", "FixedLawController", "SdnController",
-           "PolicyController", "as_policy", "controller_for", "PendulumEnergyTeacher",
-           "EnergyTeacherGains", "teacher_mode", "PUMP", "SPIN", "BALANCE", "MODE_NAMES"]
+           "LawPolicyController", "PolicyController", "as_policy", "controller_for",
+           "PendulumEnergyTeacher", "EnergyTeacherGains", "teacher_mode", "PUMP", "SPIN", "BALANCE", "MODE_NAMES",
+           "KinestheticDemonstrator", "DemonstrationPlan", "DemonstrationNoise", "sample_plan",
+           "OracleSwitchController"]

@@ -15,15 +15,54 @@ def as_policy(checkpoint) -> Policy:
     return checkpoint if isinstance(checkpoint, Policy) else Policy(checkpoint)
 
 
-class SdnController(SampledLawController):
+class LawPolicyController(SampledLawController):
+    """Any checkpoint that predicts PID law parameters (an SDN, or a regressor or MDN with
+    ``target="law"``) as a sampled controller: every period the model reads its observation
+    and the law with the predicted parameters acts on the state, through the one PID code of
+    :class:`SampledLawController`.
+
+    Ports: ``state`` in ([q, v], Drake order); for image checkpoints also ``image`` in (an
+    ImageRgba8U, e.g. an RgbdSensor's colour image); ``action``, ``mode`` (SDN: the active
+    mode; MDN: the most probable component; regressor: 0) and ``parameters`` out, sampled at
+    ``period`` seconds (default: the law family's ``dt``). A non-finite state or a wrong image
+    stops the simulation with an error naming the port.
+
+    Args:
+        checkpoint: a path, or a :class:`~sdn_drake.policy.Policy` loaded from one.
+    """
+
+    def __init__(self, checkpoint, period: float | None = None):
+        policy = as_policy(checkpoint)
+        if policy.target != "law":
+            raise CheckpointError(f"{policy.path}: a {policy.model!r} checkpoint that predicts "
+                                  "actions has no law parameters; use PolicyController")
+        table = policy.mode_table if policy.model == "sdn" else np.zeros(
+            (policy.num_modes, policy.family.num_learned))
+        super().__init__(policy.family, table, policy.family.dt if period is None else period)
+        self.policy = policy
+        self.image_input_port = None
+        if policy.observation == "image":
+            size = policy.image_size
+            self.image_input_port = self.DeclareAbstractInputPort(
+                "image", AbstractValue.Make(ImageRgba8U(size, size)))
+
+    def select_law(self, context, state):
+        port = "state" if self.image_input_port is None else "image"
+        observation = (state if self.image_input_port is None
+                       else np.asarray(self.image_input_port.Eval(context).data))
+        try:
+            return self.policy.mode_and_law_parameters(observation)
+        except ValueError as err:
+            raise ValueError(f"{type(self).__name__} {self.get_name()!r}: input port "
+                             f"{port!r}: {err}") from err
+
+
+class SdnController(LawPolicyController):
     """The learned hybrid controller: the SDN's switch picks a mode, that mode's PID law acts.
 
-    Works for any SDN checkpoint; the checkpoint says what the switch reads. Ports: ``state`` in
-    ([q, v], Drake order); for image checkpoints also ``image`` in (an ImageRgba8U, e.g. an
-    RgbdSensor's colour image); ``action``, ``mode`` and ``parameters`` out (see
-    :class:`SampledLawController`), sampled at ``period`` seconds (default: the law family's
-    ``dt``). A non-finite state or a wrong image stops the simulation with an error naming the
-    port.
+    Works for any SDN checkpoint; the checkpoint says what the switch reads. Ports as
+    :class:`LawPolicyController`; ``parameters`` is the active mode's column of the bias-free
+    layer.
 
     Args:
         checkpoint: a path, or a :class:`~sdn_drake.policy.Policy` loaded from one.
@@ -34,24 +73,7 @@ class SdnController(SampledLawController):
         if policy.model != "sdn":
             raise CheckpointError(f"{policy.path}: SdnController needs an sdn checkpoint, got "
                                   f"{policy.model!r}")
-        super().__init__(policy.family, policy.mode_table,
-                         policy.family.dt if period is None else period)
-        self.policy = policy
-        self.image_input_port = None
-        if policy.observation == "image":
-            size = policy.image_size
-            self.image_input_port = self.DeclareAbstractInputPort(
-                "image", AbstractValue.Make(ImageRgba8U(size, size)))
-
-    def select_mode(self, context, state):
-        port = "state" if self.image_input_port is None else "image"
-        observation = (state if self.image_input_port is None
-                       else np.asarray(self.image_input_port.Eval(context).data))
-        try:
-            return int(self.policy.switch_logits(observation).argmax())
-        except ValueError as err:
-            raise ValueError(f"SdnController {self.get_name()!r}: input port {port!r}: "
-                             f"{err}") from err
+        super().__init__(policy, period)
 
 
 class PolicyController(LeafSystem):
@@ -90,7 +112,11 @@ class PolicyController(LeafSystem):
 
 
 def controller_for(checkpoint, period: float | None = None):
-    """The Drake controller for any checkpoint: SdnController for an SDN, else
-    PolicyController."""
+    """The Drake controller for any checkpoint: SdnController for an SDN, LawPolicyController
+    for an image baseline that predicts law parameters, else PolicyController."""
     policy = as_policy(checkpoint)
-    return (SdnController if policy.model == "sdn" else PolicyController)(policy, period)
+    if policy.model == "sdn":
+        return SdnController(policy, period)
+    if policy.observation == "image" and policy.target == "law":
+        return LawPolicyController(policy, period)
+    return PolicyController(policy, period)

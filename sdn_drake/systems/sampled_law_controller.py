@@ -21,7 +21,8 @@ class SampledLawController(LeafSystem):
     When the family has an integral term the last L positions are kept in discrete state too.
 
     Subclasses implement :meth:`select_mode`; ``mode_parameters`` is the (K, num_learned) table of
-    the modes' packed parameters.
+    the modes' packed parameters. A subclass whose law parameters are not a fixed table (a
+    network that predicts them) overrides :meth:`select_law` instead.
     """
 
     def __init__(self, family: PidLawFamily, mode_parameters, period: float):
@@ -34,7 +35,6 @@ class SampledLawController(LeafSystem):
             raise ValueError(f"period must be > 0 s, got {period}")
         self.family = family
         self.mode_parameters = mode_parameters
-        self._mode_laws = [family.unpack(p) for p in mode_parameters]
         self.period = period
         n = family.num_joints
         self._n = n
@@ -62,6 +62,12 @@ class SampledLawController(LeafSystem):
         """The mode to apply at this sample (override)."""
         raise NotImplementedError
 
+    def select_law(self, context, state: np.ndarray) -> tuple[int, np.ndarray]:
+        """The mode and the packed parameters of the law to apply at this sample (default: the
+        table row of :meth:`select_mode`)."""
+        mode = int(self.select_mode(context, state))
+        return mode, self.mode_parameters[mode]
+
     def perturbation(self, context) -> np.ndarray | float:
         """Added to the law output before saturation (default none; a noisy demonstrator
         overrides it)."""
@@ -77,8 +83,8 @@ class SampledLawController(LeafSystem):
                              f"holds NaN or inf: {x}")
         n = self._n
         q, v = x[:n], x[n:]
-        mode = int(self.select_mode(context, x))
-        law = self._mode_laws[mode]
+        mode, packed = self.select_law(context, x)
+        law = self.family.unpack(packed)
         if self._window:
             history = context.get_discrete_state(self._history).get_value()
             past = history[:-1].reshape(self._window, n)
@@ -93,7 +99,7 @@ class SampledLawController(LeafSystem):
         discrete_state.set_value(self._action,
                                  self.family.saturate(mean + self.perturbation(context)))
         discrete_state.set_value(self._mode, [mode])
-        discrete_state.set_value(self._parameters, self.mode_parameters[mode])
+        discrete_state.set_value(self._parameters, packed)
 
 
 class FixedLawController(SampledLawController):

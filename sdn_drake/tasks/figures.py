@@ -201,6 +201,39 @@ def rollouts_in_image_figure(path, sdn, test_images, test_states, spec, steps: i
     _save(fig, path)
 
 
+# ------------------------------------------------------------------------------ suitcase
+def lid_and_mode_figure(path, demonstration, closed_loop, sdn, opened_deg: float):
+    """The suitcase's trace: lid angle (deg) and active mode over time, for one demonstration
+    (the demonstrator's phase and the SDN's mode read from its frames) and for one closed loop
+    (the mode SdnController applied). Both are Demonstrations of one episode with
+    ``extras["lid_angle"]`` and ``teacher_mode``."""
+    fig = Figure(figsize=(10, 5.5), constrained_layout=True)
+    axes = fig.subplots(2, 2, sharex="col", gridspec_kw={"height_ratios": [2, 1]})
+    sdn_modes = sdn.mode(demonstration.images)
+    for col, (rec, title) in enumerate(((demonstration, "kinesthetic demonstration"),
+                                        (closed_loop, "SDN closed loop from images"))):
+        top, bottom = axes[0, col], axes[1, col]
+        top.plot(rec.time, np.degrees(rec.extras["lid_angle"]), "k-", lw=2)
+        top.axhline(opened_deg, color="g", ls="--", lw=1, label=f"open ({opened_deg:.0f}°)")
+        top.set_title(title)
+        top.set_ylabel("lid angle (deg)")
+        top.legend(loc="upper left", fontsize=8)
+        if col == 0:
+            bottom.step(rec.time, rec.teacher_mode, where="post", color="0.6", lw=4,
+                        label="demonstrator's phase")
+            bottom.step(rec.time, sdn_modes, where="post", color="#d95f02", lw=1.5,
+                        label="SDN mode from the image")
+        else:
+            bottom.step(rec.time, rec.teacher_mode, where="post", color="#d95f02", lw=1.5,
+                        label="mode applied")
+        bottom.set_yticks([0, 1])
+        bottom.set_ylim(-0.3, 1.3)
+        bottom.set_ylabel("mode")
+        bottom.set_xlabel("time (s)")
+        bottom.legend(loc="center right", fontsize=8)
+    _save(fig, path)
+
+
 # ------------------------------------------------------------------------------ sweep
 def sweep_kde_figure(path, groups: dict[str, list[dict]], kde_grid, log_kde):
     """The paper's Figure 3: density of log per-frame RMSE per setting, one panel per batch

@@ -189,6 +189,77 @@ def inspection_report(result, config) -> str:
     return "\n".join(lines) + _footer(m)
 
 
+SUITCASE_TARGETS = {"restart_spread_deg": 2.0, "sdn_successes": 9}
+
+
+def suitcase_report(result, config) -> str:
+    """report.md of the suitcase pipeline, from its SuitcaseResult and config."""
+    m = result.to_dict()
+    d = m["data"]
+    cl = m["closed_loop"]
+    opened = m["opened_angle_deg"]
+    lines = ["# Suitcase: two PD laws that open a suitcase, identified from images", "",
+             f"Made by `sdn-drake suitcase` (seed {config.seed}, {config.num_seeds} SDN restarts "
+             f"with K = {config.sdn.num_modes}, {d['episodes']} kinesthetic demonstrations of "
+             f"which {d['demonstrations_opened']} leave the lid past {opened:.0f}°, "
+             f"{d['frames']} frames of {d['image_size']}×{d['image_size']} RGB). Demonstration "
+             f"actions: `{d['action_source']}`. The law is u = −kp (q − goal) − kd v with the "
+             "known gains (desired accelerations through Drake's InverseDynamics); each mode's "
+             "goal is learned.", "",
+             "## Identified goals", "",
+             "Largest joint error (deg) of each mode's goal against the hand-picked goal the "
+             "demonstrator aims at (evaluation only; the demonstrator adds 0.6–1.7° of noise "
+             "per episode), and agreement of the argmax mode with the demonstrator's phase:", "",
+             "| seed | under the lip (deg) | above the case (deg) | phase agreement | "
+             "training NLL | seconds | chosen |", "|---|---|---|---|---|---|---|"]
+    for r in m["sdn_seeds"]:
+        e = r["goal_error_deg"]
+        lines.append(f"| {r['seed']} | {e[0]:.2f} | {e[1]:.2f} | {r['phase_agreement']:.3f} | "
+                     f"{r['training_nll']:.4f} | {r['training_seconds']:.0f} | "
+                     f"{'yes' if r['chosen'] else ''} |")
+    spread = m["restart_spread_deg"]
+    lines += ["", f"Goals consistent across restarts: largest deviation of a restart's goal "
+              f"from the restarts' mean {spread:.2f}° (target ≤ "
+              f"{SUITCASE_TARGETS['restart_spread_deg']}°: "
+              f"{'met' if spread <= SUITCASE_TARGETS['restart_spread_deg'] else 'missed'}).", "",
+              "## Closed loop from images", "",
+              f"Each model drives the arm from the rendered head-camera image (and the joint "
+              f"state the PD law reads) for {config.duration:g} s from {config.trials} start "
+              f"postures not in the demonstrations. Success: final lid angle above "
+              f"{opened:.0f}°. The CNN and the MDN predict the goal from the image and drive the "
+              "same PD law (`LawPolicyController`); the oracle switches the hand-picked goals "
+              "on the arm state (a perfect switch, for reference).", "",
+              "| controller | successes | final lid angle per trial (deg) |", "|---|---|---|"]
+    names = {"sdn": "SDN (chosen restart)", "cnn": "CNN (goal regressor)",
+             "mdn": "MDN (K = 2)", "oracle": "oracle switch, hand-picked goals"}
+    for key, label in names.items():
+        t = cl[key]
+        lines.append(f"| {label} | {t['successes']}/{t['trials']} | "
+                     + ", ".join(f"{a:.1f}" for a in t["final_lid_deg"]) + " |")
+    sdn_ok = cl["sdn"]["successes"] >= SUITCASE_TARGETS["sdn_successes"] * \
+        cl["sdn"]["trials"] / 10
+    lines += ["", f"Target: SDN lid past {opened:.0f}° in ≥ 9 of 10 trials: "
+              f"{'met' if sdn_ok else 'missed'}.", "",
+              "## Time", "",
+              f"Contact simulation (hydroelastic, SAP, {d['time_step_s'] * 1e3:g} ms steps): "
+              f"{d['sim_seconds']:.1f} s wall for the demonstrations, "
+              f"{d['sim_seconds_per_simulated_second']:.2f} s per simulated second. Rendering: "
+              f"{d['render_fps']:.0f} frames/s while recording. Closed loops (rendering and "
+              "image models included): "
+              + ", ".join(f"{k} {v['sim_seconds'] + v['render_seconds']:.0f} s "
+                          f"(render {v['render_seconds']:.1f} s)" for k, v in cl.items()) + ".",
+              "", "Stages: " + ", ".join(f"{k.replace('_s', '')} {v:.0f} s"
+                                         for k, v in m["timings"].items()) + ".", "",
+              "## Figures", "",
+              "- `goals_in_image.png`: the two identified goals (tool point) drawn into a "
+              "demonstration frame, with the hand-picked ones (the paper's suitcase figure).",
+              "- `lid_and_mode.png`: lid angle and active mode over time, for a demonstration "
+              "and for the SDN's closed loop.",
+              "- `switching_sequence.png`: SDN switch probabilities and MDN mixture weights "
+              "along the first demonstration, with the demonstrator's phase.", ""]
+    return "\n".join(lines) + _footer(m)
+
+
 def stability_report(result: dict) -> str:
     """stability.md from the dict of stability.json."""
     lines = ["# Per-mode stability of the learned laws (Drake)", "",

@@ -1,0 +1,325 @@
+"""The suitcase pipeline (paper section 4.2, last paragraph): two PD laws that open a suitcase,
+identified from kinesthetic demonstrations and camera images, then run from images alone.
+
+``run_suitcase_pipeline(out, config)`` is what ``sdn-drake suitcase`` runs, as stages that
+return typed results: record kinesthetic openings in Drake (hydroelastic contact, head camera);
+train image SDN restarts (K = 2, the PD family with known gains and learned goals), a CNN and an
+MDN on all of them in worker processes; score the goals against the hand-picked ones and across
+restarts (evaluation only; the restart is chosen by likelihood); drive the arm from the rendered
+image alone with every model, from start postures not in the demonstrations; write
+``metrics.json``, ``report.md`` and figures into ``out`` (atomically).
+"""
+
+import shutil
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from sdn_drake.config import config_from_dict, config_to_dict
+from sdn_drake.demonstrations import Demonstrations
+from sdn_drake.diagrams.suitcase import (ACTION_SOURCES, DEFAULT_SUITCASE, LID_ANGLE,
+                                         SuitcaseSpec, lid_angles_per_episode,
+                                         record_demonstrations, run_closed_loop,
+                                         sample_start_postures, suitcase_goals)
+from sdn_drake.evaluation import mode_agreement
+from sdn_drake.features import ImageEncoderSpec
+from sdn_drake.files import atomic_output_dir, write_json, write_text
+from sdn_drake.laws import PidLawFamily
+from sdn_drake.models.io import package_version
+from sdn_drake.models.switching import TemperatureSchedule
+from sdn_drake.models.training import BaselineConfig, SdnConfig
+from sdn_drake.policy import Policy
+from sdn_drake.systems.learned import controller_for
+from sdn_drake.systems.suitcase_oracle import OracleSwitchController
+from sdn_drake.tasks import figures, reports
+from sdn_drake.tasks.common import default_workers, provenance, run_jobs, train_and_save
+
+NUM_MODES = 2
+"""K: the paper's two controllers (under the lip, above the case). Chosen, not identified."""
+MODELS = ("sdn", "cnn", "mdn")
+CLOSED_LOOP_SEED_OFFSET = 1000
+"""Closed-loop start postures are drawn with seed ``config.seed + 1000``, the demonstrations'
+with ``config.seed``: different postures."""
+
+
+def suitcase_sdn_config(**overrides) -> SdnConfig:
+    """The image SDN's training settings (the inspection task's, with K = 2)."""
+    settings = dict(num_modes=NUM_MODES, epochs=40, batch_size=8, learning_rate=1e-3,
+                    temperature=TemperatureSchedule(1.0, 0.1), regulariser_weight=1.0)
+    settings.update(overrides)
+    return SdnConfig(**settings)
+
+
+def suitcase_baseline_config(**overrides) -> BaselineConfig:
+    """The CNN and MDN baselines: the SDN's encoder, loss and schedule, predicting goals."""
+    settings = dict(epochs=40, batch_size=8, learning_rate=1e-3, learning_rate_decay=True,
+                    num_components=NUM_MODES, target="law")
+    settings.update(overrides)
+    return BaselineConfig(**settings)
+
+
+@dataclass
+class SuitcasePipelineConfig:
+    """Everything the suitcase pipeline does; the same config and seed give the same numbers.
+
+    ``demonstrations``: kinesthetic openings recorded; ``action_source``: what a
+    demonstration's action is (see :func:`~sdn_drake.diagrams.suitcase.record_demonstrations`);
+    ``trials``: closed-loop runs per model from new start postures, ``duration`` s each.
+    """
+
+    seed: int = 0
+    num_seeds: int = 5
+    demonstrations: int = 15
+    action_source: str = "motion"
+    encoder: ImageEncoderSpec = field(default_factory=ImageEncoderSpec)
+    sdn: SdnConfig = field(default_factory=suitcase_sdn_config)
+    baseline: BaselineConfig = field(default_factory=suitcase_baseline_config)
+    trials: int = 10
+    duration: float = 7.0
+    workers: int = field(default_factory=default_workers)
+
+    def __post_init__(self):
+        self.validate()
+
+    def validate(self):
+        if self.seed < 0:
+            raise ValueError(f"seed must be >= 0, got {self.seed}")
+        for name in ("num_seeds", "demonstrations", "trials", "workers"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.action_source not in ACTION_SOURCES:
+            raise ValueError(f"action_source must be one of {ACTION_SOURCES}, got "
+                             f"{self.action_source!r}")
+        if not self.duration > 0:
+            raise ValueError(f"duration must be > 0 s, got {self.duration}")
+        if self.sdn.num_modes != NUM_MODES:
+            raise ValueError(f"sdn.num_modes must be {NUM_MODES} (the suitcase's two laws)")
+
+    @classmethod
+    def quick(cls, **overrides) -> "SuitcasePipelineConfig":
+        """Small settings for CI and tests: 3 demonstrations, one restart, 4 epochs, 2 short
+        trials (a smoke test, not an identification)."""
+        settings = dict(num_seeds=1, demonstrations=3, trials=2, duration=2.0,
+                        sdn=suitcase_sdn_config(epochs=4),
+                        baseline=suitcase_baseline_config(epochs=4))
+        settings.update(overrides)
+        return cls(**settings)
+
+
+@dataclass
+class GoalRestart:
+    """One image SDN restart: its goals against the hand-picked ones (evaluation only)."""
+
+    seed: int
+    goal_error_deg: list[float]        # per mode (matched), max over the 8 joints
+    phase_agreement: float             # argmax mode vs the demonstrator's phase
+    training_nll: float
+    training_seconds: float
+    chosen: bool = False
+
+
+@dataclass
+class ClosedLoopTrials:
+    """One controller driven from images from every new start posture."""
+
+    final_lid_deg: list[float]
+    max_lid_deg: list[float]
+    successes: int
+    trials: int
+    sim_seconds: float
+    render_seconds: float
+    frames: int
+
+
+@dataclass
+class SuitcaseResult:
+    """What the pipeline measured: ``metrics.json`` is ``asdict`` of this."""
+
+    checkpoint: str
+    goals_deg: dict[str, list[list[float]]]        # "sdn" (chosen, modes ordered), "hand_picked"
+    goal_error_deg: list[float]                     # chosen SDN vs hand-picked, per mode
+    restart_spread_deg: float                       # max over restarts, modes and joints
+    sdn_seeds: list[GoalRestart]
+    closed_loop: dict[str, ClosedLoopTrials]
+    opened_angle_deg: float
+    data: dict
+    config: dict
+    timings: dict
+    provenance: dict
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+# ----------------------------------------------------------------------------- metrics
+def match_modes(learned, reference) -> np.ndarray:
+    """The learned mode matched to each reference goal (Hungarian on max-joint distance)."""
+    cost = np.abs(np.asarray(reference)[:, None] - np.asarray(learned)[None]).max(-1)
+    rows, cols = linear_sum_assignment(cost)
+    return cols[np.argsort(rows)]
+
+
+def restart_spread_deg(goal_sets: list[np.ndarray]) -> float:
+    """Largest deviation (deg, any joint, any mode) of a restart's goals from the restarts'
+    mean, modes matched to the first restart's."""
+    aligned = np.array([g[match_modes(g, goal_sets[0])] for g in goal_sets])
+    return float(np.degrees(np.abs(aligned - aligned.mean(0)).max()))
+
+
+# ----------------------------------------------------------------------------- workers
+def _train_job(kind: str, data_path: str, seed: int, config: SuitcasePipelineConfig,
+               out_path: str):
+    """Trains one image model on all demonstrations and saves its checkpoint."""
+    demos = Demonstrations.load(data_path)
+    family = config_from_dict(PidLawFamily, demos.metadata.get("family"),
+                              f"{data_path}: metadata.family")
+    history = train_and_save({"cnn": "regressor"}.get(kind, kind), demos, family, config,
+                             seed, out_path)
+    return kind, seed, history
+
+
+# ----------------------------------------------------------------------------- stages
+def record_stage(spec: SuitcaseSpec, config: SuitcasePipelineConfig,
+                 progress: bool) -> Demonstrations:
+    """The kinesthetic openings, rendered by the head camera, with the law family in the
+    metadata."""
+    demos = record_demonstrations(config.demonstrations, config.seed, spec,
+                                  action_source=config.action_source,
+                                  progress="recording" if progress else None)
+    demos.metadata.update({"spec": asdict(spec), "family": config_to_dict(spec.law_family()),
+                           "package_version": package_version()})
+    return demos
+
+
+def train_stage(config: SuitcasePipelineConfig, data_path: Path, checkpoints: Path,
+                progress: bool) -> dict:
+    """SDN restarts, CNN and MDN in worker processes; histories by (kind, seed)."""
+    checkpoints.mkdir()
+    seeds = [config.seed + i for i in range(config.num_seeds)]
+    jobs = [("sdn", s, checkpoints / f"sdn_seed{s}.npz") for s in seeds]
+    jobs += [("cnn", config.seed, checkpoints / "cnn.npz"),
+             ("mdn", config.seed, checkpoints / "mdn.npz")]
+    histories = {}
+    for kind, seed, history in run_jobs(
+            _train_job, [(kind, str(data_path), seed, config, str(path))
+                         for kind, seed, path in jobs],
+            config.workers, "training" if progress else None, unit="model"):
+        histories[(kind, seed)] = history
+    return histories
+
+
+def score_restarts(checkpoints: Path, histories: dict, demos: Demonstrations,
+                   goals: np.ndarray) -> tuple[list[GoalRestart], list[np.ndarray]]:
+    """Every SDN restart's goals (modes matched to the hand-picked goals) and agreement with
+    the demonstrator's phase; the chosen one has the lowest marginal NLL (no labels)."""
+    rows, goal_sets = [], []
+    for (kind, seed), history in histories.items():
+        if kind != "sdn":
+            continue
+        policy = Policy(checkpoints / f"sdn_seed{seed}.npz")
+        learned = np.stack([policy.parameters(k)["reference"] for k in range(NUM_MODES)])
+        order = match_modes(learned, goals)
+        goal_sets.append(learned[order])
+        error = np.degrees(np.abs(learned[order] - goals).max(-1))
+        agreement = mode_agreement(policy.mode(demos.images), demos.teacher_mode, NUM_MODES,
+                                   NUM_MODES)
+        rows.append(GoalRestart(seed, error.tolist(), float(agreement), history["final_nll"],
+                                history["seconds"]))
+    min(rows, key=lambda r: r.training_nll).chosen = True
+    return rows, goal_sets
+
+
+def closed_loop_stage(controllers: dict, starts: np.ndarray, spec: SuitcaseSpec,
+                      duration: float, progress: bool) -> dict[str, tuple]:
+    """Every controller from every start posture, the head camera rendering; (trials summary,
+    recording) by name."""
+    out = {}
+    for name, controller in controllers.items():
+        rec = run_closed_loop(controller, starts, duration, spec, render=True,
+                              progress=f"closed loop {name}" if progress else None)
+        final = np.degrees(lid_angles_per_episode(rec, "final"))
+        out[name] = (ClosedLoopTrials(
+            final.tolist(), np.degrees(lid_angles_per_episode(rec, "max")).tolist(),
+            int(np.sum(final > np.degrees(spec.opened_angle))), len(starts),
+            rec.metadata["sim_seconds"], rec.metadata["render_seconds"], len(rec)), rec)
+    return out
+
+
+def figures_stage(work: Path, demos: Demonstrations, closed: Demonstrations,
+                  goals: np.ndarray, spec: SuitcaseSpec):
+    sdn = Policy(work / "sdn.npz")
+    mdn = Policy(work / "checkpoints" / "mdn.npz")
+    learned = np.stack([sdn.parameters(k)["reference"] for k in range(NUM_MODES)])
+    first = demos.select(demos.episode == demos.episode[0])
+    frame = int(np.flatnonzero(first.teacher_mode == 1)[0])       # the tool under the lip
+    figures.goals_in_image_figure(work / "goals_in_image.png", first.images[frame], goals,
+                                  learned, spec)
+    episode = closed.select(closed.episode == closed.episode[0])
+    figures.lid_and_mode_figure(work / "lid_and_mode.png", first, episode, sdn,
+                                np.degrees(spec.opened_angle))
+    figures.switching_sequence_figure(work / "switching_sequence.png", sdn, mdn, first.images,
+                                      first.teacher_mode)
+
+
+# ----------------------------------------------------------------------------- pipeline
+def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
+                          spec: SuitcaseSpec = DEFAULT_SUITCASE, progress: bool = True,
+                          force: bool = False) -> SuitcaseResult:
+    """Runs every stage and writes ``out`` atomically; returns the result."""
+    config = SuitcasePipelineConfig() if config is None else config
+    started = time.perf_counter()
+    timings = {}
+    goals = suitcase_goals(spec)
+    with atomic_output_dir(out, force=force) as work:
+        t0 = time.perf_counter()
+        demos = record_stage(spec, config, progress)
+        timings["recording_s"] = time.perf_counter() - t0
+        data_path = work / "suitcase_demonstrations.npz"
+        demos.save(data_path)
+
+        t0 = time.perf_counter()
+        histories = train_stage(config, data_path, work / "checkpoints", progress)
+        timings["training_s"] = time.perf_counter() - t0
+        rows, goal_sets = score_restarts(work / "checkpoints", histories, demos, goals)
+        chosen = next(i for i, r in enumerate(rows) if r.chosen)
+        shutil.copy(work / "checkpoints" / f"sdn_seed{rows[chosen].seed}.npz",
+                    work / "sdn.npz")
+
+        t0 = time.perf_counter()
+        starts = sample_start_postures(config.trials, config.seed + CLOSED_LOOP_SEED_OFFSET,
+                                       spec)
+        controllers = {"sdn": controller_for(work / "sdn.npz")}
+        controllers.update({kind: controller_for(work / "checkpoints" / f"{kind}.npz")
+                            for kind in ("cnn", "mdn")})
+        controllers["oracle"] = OracleSwitchController(spec, goals)
+        loops = closed_loop_stage(controllers, starts, spec, config.duration, progress)
+        timings["closed_loop_s"] = time.perf_counter() - t0
+
+        figures_stage(work, demos, loops["sdn"][1], goals, spec)
+        timings["total_s"] = time.perf_counter() - started
+        render_fps = len(demos) / max(demos.metadata["render_seconds"], 1e-9)
+        simulated = len(demos) * spec.control_period
+        result = SuitcaseResult(
+            checkpoint="sdn.npz",
+            goals_deg={"sdn": np.degrees(goal_sets[chosen]).tolist(),
+                       "hand_picked": np.degrees(goals).tolist()},
+            goal_error_deg=rows[chosen].goal_error_deg,
+            restart_spread_deg=restart_spread_deg(goal_sets), sdn_seeds=rows,
+            closed_loop={name: loop[0] for name, loop in loops.items()},
+            opened_angle_deg=float(np.degrees(spec.opened_angle)),
+            data={"frames": len(demos), "episodes": demos.num_episodes,
+                  "image_size": spec.image_size, "action_source": config.action_source,
+                  "demonstrations_opened": int(np.sum(
+                      lid_angles_per_episode(demos, "final") > spec.opened_angle)),
+                  "render_fps": render_fps,
+                  "sim_seconds": demos.metadata["sim_seconds"],
+                  "sim_seconds_per_simulated_second": demos.metadata["sim_seconds"]
+                  / simulated, "time_step_s": spec.time_step,
+                  "lid_extra": LID_ANGLE},
+            config=config_to_dict(config), timings=timings, provenance=provenance())
+        write_json(work / "metrics.json", result.to_dict())
+        write_text(work / "report.md", reports.suitcase_report(result, config))
+    return result

@@ -1,0 +1,167 @@
+import math
+
+import numpy as np
+import pytest
+from pydrake.multibody.parsing import PackageMap
+from pydrake.systems.framework import LeafSystem
+
+from sdn_drake.diagrams.suitcase import (ASSETS_DIR, DEFAULT_SUITCASE, NUM_ARM, SUITCASE_URL,
+                                         SceneKinematics, SuitcaseRunner,
+                                         build_suitcase_diagram, record_demonstrations,
+                                         run_closed_loop, sample_start_postures,
+                                         suitcase_goals, suitcase_properties)
+from sdn_drake.systems.kinesthetic import (DemonstrationNoise, KinestheticDemonstrator,
+                                           sample_plan)
+from sdn_drake.systems.suitcase_oracle import OracleSwitchController
+
+SPEC = DEFAULT_SUITCASE
+
+
+class HoldStill(LeafSystem):
+    """Zero desired acceleration: the arm stays where it is (inverse dynamics holds it)."""
+
+    def __init__(self):
+        super().__init__()
+        self.DeclareVectorInputPort("state", 2 * NUM_ARM)
+        self.DeclareVectorOutputPort("action", NUM_ARM, lambda c, o: o.SetFromVector(
+            np.zeros(NUM_ARM)))
+        self.DeclareVectorOutputPort("mode", 1, lambda c, o: o.SetFromVector([0.0]))
+
+
+def lining_pixels(image):
+    """Pixels of the cream base lining or (top half) the dark red lid lining: seen only when
+    the lid is open."""
+    x = image.astype(int)
+    cream = np.abs(x - [163, 146, 95]).sum(-1) < 45
+    red = (x[..., 0] > 70) & (x[..., 1] < 40) & (x[..., 2] < 40)
+    red[x.shape[0] // 2:] = False
+    return int(cream.sum() + red.sum())
+
+
+def test_scene_loads_by_package_url_with_the_suitcase_constants():
+    package_map = PackageMap()
+    package_map.Add("sdn_drake", str(ASSETS_DIR))
+    assert package_map.GetPath("sdn_drake") == str(ASSETS_DIR)
+    kin = SceneKinematics()
+    plant = kin.plant
+    assert plant.num_positions() == NUM_ARM + 1                    # the arm and the hinge
+    props = suitcase_properties(plant)
+    assert props.lid_lower == 0.0 and 1.85 < props.lid_upper < 1.95     # 0 to 110 deg
+    assert props.hinge_damping > 0 and props.lid_mass > 0
+    assert SUITCASE_URL.startswith("package://sdn_drake/")
+    # opening turns the lip up and back about the hinge
+    hinge, lip0, lip1 = kin.hinge_position(), kin.lip_position(0.0), kin.lip_position(0.5)
+    assert np.linalg.norm(lip1 - hinge) == pytest.approx(np.linalg.norm(lip0 - hinge))
+    assert lip1[2] > lip0[2] + 0.1 and lip1[0] > lip0[0]
+
+
+def test_goals_and_start_postures_are_where_they_should_be():
+    kin = SceneKinematics()
+    via, opened = suitcase_goals()
+    lip = kin.lip_position(0.0)
+    np.testing.assert_allclose(kin.tool_position(via), lip + SPEC.via_offset, atol=2e-3)
+    np.testing.assert_allclose(kin.tool_position(opened),
+                               kin.hinge_position() + SPEC.open_offset, atol=2e-3)
+    assert kin.penetrations(via) == []                              # under the lip, free
+    starts = sample_start_postures(5, seed=3, kinematics=kin)
+    assert starts.shape == (5, NUM_ARM)
+    assert len({tuple(np.round(s, 6)) for s in starts}) == 5
+    for q in starts:
+        assert kin.penetrations(q) == []
+        assert kin.tool_position(q)[0] < lip[0] - SPEC.lip_half_depth   # in front of the lip
+    np.testing.assert_array_equal(starts, sample_start_postures(5, seed=3, kinematics=kin))
+
+
+def test_lid_closes_under_its_own_weight_and_falls_open_past_vertical():
+    runner = SuitcaseRunner(build_suitcase_diagram(HoldStill(), render=False), "mode")
+    q_rest = sample_start_postures(1, seed=0)[0]                   # clear of the lid
+    runner.reset(q_rest, lid_angle=math.radians(50))
+    rec = runner.run(40)                                             # 2 s
+    assert rec.lid_angles[0] == pytest.approx(math.radians(50), abs=1e-3)
+    assert rec.lid_angles[-1] < math.radians(1.0)
+    np.testing.assert_allclose(rec.states[-1, :NUM_ARM], q_rest, atol=1e-3)   # arm held
+    runner.reset(q_rest, lid_angle=math.radians(100))
+    rec = runner.run(40)
+    upper = suitcase_properties(runner.handles.plant).lid_upper
+    assert rec.lid_angles[-1] == pytest.approx(upper, abs=math.radians(1.0))
+
+
+@pytest.fixture(scope="module")
+def one_demonstration():
+    return record_demonstrations(1, seed=0)
+
+
+def test_demonstration_opens_the_lid_with_the_phases_in_order(one_demonstration):
+    rec = one_demonstration
+    assert rec.max_lid_angles()[0] > SPEC.opened_angle
+    assert rec.final_lid_angles()[0] > SPEC.opened_angle
+    assert rec.phases[0] == 0 and rec.phases[-1] == 1
+    assert np.all(np.diff(rec.phases) >= 0)                          # 0 ... 0 1 ... 1
+    assert rec.lid_angles[rec.phases == 0].max() < math.radians(2.0)  # closed while reaching
+    n = len(rec.times)
+    assert rec.states.shape == (n, 2 * NUM_ARM) and rec.actions.shape == (n, NUM_ARM)
+    assert rec.images.shape == (n, SPEC.image_size, SPEC.image_size, 3)
+    assert rec.images.dtype == np.uint8
+    np.testing.assert_allclose(np.diff(rec.times), SPEC.control_period)
+
+
+def test_recorded_action_is_the_one_computed_from_the_recorded_state():
+    """Row k pairs the state at t_k with the action the demonstrator computed from it."""
+    goals = suitcase_goals()
+    start = sample_start_postures(1, seed=1)[0]
+    plan = sample_plan(start, goals, np.random.default_rng(1))
+    demonstrator = KinestheticDemonstrator(NUM_ARM, SPEC.control_period)
+    runner = SuitcaseRunner(build_suitcase_diagram(demonstrator, render=False), "phase")
+    runner.reset(start)
+    demonstrator.set_plan(runner.controller_context, plan)
+    rec = runner.run(30)
+    for t, x, u, phase in zip(rec.times, rec.states, rec.actions, rec.phases):
+        q_ref, v_ref, a_ref = plan.reference(t)
+        expected = a_ref + demonstrator.kp * (q_ref - x[:NUM_ARM]) + \
+            demonstrator.kd * (v_ref - x[NUM_ARM:])
+        np.testing.assert_allclose(u, expected, atol=1e-9)
+        assert phase == plan.phase(t)
+
+
+def test_camera_sees_the_lid_open(one_demonstration):
+    rec = one_demonstration
+    first, last = rec.images[0], rec.images[-1]
+    assert first.std() > 10
+    assert lining_pixels(first) < 5                                  # closed: lining hidden
+    assert lining_pixels(last) > 60                                  # open: lining in view
+    changed = np.abs(first.astype(int) - last.astype(int)).sum(-1) > 60
+    assert changed[: SPEC.image_size // 2].sum() > 100               # the upper half changed
+
+
+def test_oracle_two_mode_pd_opens_the_lid():
+    starts = sample_start_postures(2, seed=99)
+    rec = run_closed_loop(OracleSwitchController(SPEC, suitcase_goals()), starts, 7.0)
+    assert np.all(rec.final_lid_angles() > SPEC.opened_angle)
+    for e in range(2):
+        modes = rec.episode(e).phases
+        assert modes[0] == 0 and modes[-1] == 1 and np.all(np.diff(modes) >= 0)
+
+
+def test_pd_without_the_opening_mode_does_not_open_the_lid():
+    """The check above can fail: with the via point as both goals the lid stays shut."""
+    via = suitcase_goals()[0]
+    starts = sample_start_postures(1, seed=99)
+    rec = run_closed_loop(OracleSwitchController(SPEC, np.stack([via, via])), starts, 4.0)
+    assert rec.max_lid_angles()[0] < math.radians(5.0)
+
+
+def test_bad_input_gets_clear_errors():
+    with pytest.raises(ValueError, match="goals must have shape"):
+        OracleSwitchController(SPEC, np.zeros((3, NUM_ARM)))
+    with pytest.raises(ValueError, match="goals must have shape"):
+        sample_plan(np.zeros(NUM_ARM), np.zeros((2, 3)), np.random.default_rng(0))
+    with pytest.raises(ValueError, match="needs an input port 'state'"):
+        build_suitcase_diagram(LeafSystem(), render=False)
+    with pytest.raises(ValueError, match="whole number of time steps"):
+        type(SPEC)(time_step=0.003)
+    with pytest.raises(ValueError, match="q_arm must have shape"):
+        SuitcaseRunner(build_suitcase_diagram(HoldStill(), render=False), "mode").reset(
+            np.zeros(3))
+    with pytest.raises(ValueError, match="open_time"):
+        noise = DemonstrationNoise(open_time=(0.0, 0.0))
+        sample_plan(np.zeros(NUM_ARM), np.zeros((2, NUM_ARM)), np.random.default_rng(0), noise)
