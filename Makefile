@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 OUT ?= out/pendulum
 
-.PHONY: demo test bench inspection sweep notebooks install clean
+.PHONY: demo test bench inspection suitcase sweep notebooks install clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -23,6 +23,9 @@ test: $(STAMP)
 
 inspection: $(STAMP)
 	$(VENV)/bin/sdn-drake inspection --out out/inspection
+
+suitcase: $(STAMP)
+	$(VENV)/bin/sdn-drake suitcase --out out/suitcase
 
 sweep: $(STAMP)
 	$(VENV)/bin/sdn-drake sweep inspection --out out/sweep

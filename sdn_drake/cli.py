@@ -80,6 +80,9 @@ def build_parser() -> argparse.ArgumentParser:
     _pipeline_options(sub.add_parser(
         "inspection", help="identify the inspection tour's goals from camera images"),
         "default 10; 1 with --quick")
+    _pipeline_options(sub.add_parser(
+        "suitcase", help="identify the suitcase opening's two PD laws from camera images and "
+        "open the lid from images"), "default 5; 1 with --quick")
     w = sub.add_parser("sweep", help="the ablation of the paper's Figure 3 (resumable)")
     w.add_argument("task", choices=["inspection"], help="the task to sweep")
     w.add_argument("--out", type=Path, required=True,
@@ -120,10 +123,13 @@ def _configure_logging(verbosity: int):
 
 
 def _run(args) -> int:
-    if args.command in ("pendulum", "inspection"):
+    if args.command in ("pendulum", "inspection", "suitcase"):
         if args.command == "pendulum":
             from sdn_drake.tasks.pendulum import PendulumPipelineConfig as Config
             from sdn_drake.tasks.pendulum import run_pendulum_pipeline as run
+        elif args.command == "suitcase":
+            from sdn_drake.tasks.suitcase import SuitcasePipelineConfig as Config
+            from sdn_drake.tasks.suitcase import run_suitcase_pipeline as run
         else:
             from sdn_drake.tasks.inspection import InspectionPipelineConfig as Config
             from sdn_drake.tasks.inspection import run_inspection_pipeline as run
@@ -137,6 +143,9 @@ def _run(args) -> int:
         if args.command == "pendulum":
             print("mean per-step reward: " + ", ".join(
                 f"{k} {v.mean_reward:.3f}" for k, v in result.controllers.items()))
+        elif args.command == "suitcase":
+            print("lid opened from images: " + ", ".join(
+                f"{k} {v.successes}/{v.trials}" for k, v in result.closed_loop.items()))
         else:
             print("goal RMSE (deg): " + ", ".join(f"{k} {v:.3f}"
                                                  for k, v in result.rmse_deg.items()))

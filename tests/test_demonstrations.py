@@ -57,3 +57,28 @@ def test_nan_and_corrupt_files_are_rejected(tmp_path):
         Demonstrations.load(path)
     with pytest.raises(DemonstrationError, match="no such"):
         Demonstrations.load(tmp_path / "missing.npz")
+
+
+def test_extras_are_selected_concatenated_saved_and_checked(tmp_path):
+    def part(episode, lid):
+        return Demonstrations(np.zeros((3, 2)), np.zeros((3, 1)), [0.0, 0.1, 0.2],
+                              [episode] * 3, teacher_mode=[0, 0, 1],
+                              extras={"lid_angle": np.array(lid, dtype=float)})
+    joined = Demonstrations.concatenate([part(0, [1, 2, 3]), part(1, [4, 5, 6])])
+    np.testing.assert_array_equal(joined.extras["lid_angle"], [1, 2, 3, 4, 5, 6])
+    np.testing.assert_array_equal(joined.episode, [0, 0, 0, 1, 1, 1])
+    np.testing.assert_array_equal(joined.select(joined.episode == 1).extras["lid_angle"],
+                                  [4, 5, 6])
+    joined.save(tmp_path / "d.npz")
+    loaded = Demonstrations.load(tmp_path / "d.npz")
+    np.testing.assert_array_equal(loaded.extras["lid_angle"], joined.extras["lid_angle"])
+    with pytest.raises(DemonstrationError, match=r"extras\['lid_angle'\] has shape"):
+        Demonstrations(np.zeros((3, 2)), np.zeros((3, 1)), [0, 1, 2], [0, 0, 0],
+                       extras={"lid_angle": np.zeros(2)})
+    with pytest.raises(DemonstrationError, match="different extras"):
+        Demonstrations.concatenate([part(0, [1, 2, 3]), _demos()])
+    with pytest.raises(DemonstrationError, match="images is present in some parts only"):
+        Demonstrations.concatenate([
+            Demonstrations(np.zeros((1, 2)), np.zeros((1, 1)), [0], [0],
+                           images=np.zeros((1, 2, 2, 3), np.uint8)),
+            Demonstrations(np.zeros((1, 2)), np.zeros((1, 1)), [0], [1])])

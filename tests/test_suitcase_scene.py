@@ -5,9 +5,12 @@ import pytest
 from pydrake.multibody.parsing import PackageMap
 from pydrake.systems.framework import LeafSystem
 
-from sdn_drake.diagrams.suitcase import (ASSETS_DIR, DEFAULT_SUITCASE, NUM_ARM, SUITCASE_URL,
+from sdn_drake.demonstrations import Demonstrations
+from sdn_drake.diagrams.assets import ASSETS
+from sdn_drake.diagrams.suitcase import (DEFAULT_SUITCASE, LID_ANGLE, NUM_ARM, SUITCASE_URL,
                                          SceneKinematics, SuitcaseRunner,
-                                         build_suitcase_diagram, record_demonstrations,
+                                         build_suitcase_diagram, lid_angles_per_episode,
+                                         motion_actions, record_demonstrations,
                                          run_closed_loop, sample_start_postures,
                                          suitcase_goals, suitcase_properties)
 from sdn_drake.systems.kinesthetic import (DemonstrationNoise, KinestheticDemonstrator,
@@ -40,8 +43,8 @@ def lining_pixels(image):
 
 def test_scene_loads_by_package_url_with_the_suitcase_constants():
     package_map = PackageMap()
-    package_map.Add("sdn_drake", str(ASSETS_DIR))
-    assert package_map.GetPath("sdn_drake") == str(ASSETS_DIR)
+    package_map.Add("sdn_drake", str(ASSETS))
+    assert package_map.GetPath("sdn_drake") == str(ASSETS)
     kin = SceneKinematics()
     plant = kin.plant
     assert plant.num_positions() == NUM_ARM + 1                    # the arm and the hinge
@@ -77,13 +80,14 @@ def test_lid_closes_under_its_own_weight_and_falls_open_past_vertical():
     q_rest = sample_start_postures(1, seed=0)[0]                   # clear of the lid
     runner.reset(q_rest, lid_angle=math.radians(50))
     rec = runner.run(40)                                             # 2 s
-    assert rec.lid_angles[0] == pytest.approx(math.radians(50), abs=1e-3)
-    assert rec.lid_angles[-1] < math.radians(1.0)
+    lid = rec.extras[LID_ANGLE]
+    assert lid[0] == pytest.approx(math.radians(50), abs=1e-3)
+    assert lid[-1] < math.radians(1.0)
     np.testing.assert_allclose(rec.states[-1, :NUM_ARM], q_rest, atol=1e-3)   # arm held
     runner.reset(q_rest, lid_angle=math.radians(100))
     rec = runner.run(40)
     upper = suitcase_properties(runner.handles.plant).lid_upper
-    assert rec.lid_angles[-1] == pytest.approx(upper, abs=math.radians(1.0))
+    assert rec.extras[LID_ANGLE][-1] == pytest.approx(upper, abs=math.radians(1.0))
 
 
 @pytest.fixture(scope="module")
@@ -93,16 +97,32 @@ def one_demonstration():
 
 def test_demonstration_opens_the_lid_with_the_phases_in_order(one_demonstration):
     rec = one_demonstration
-    assert rec.max_lid_angles()[0] > SPEC.opened_angle
-    assert rec.final_lid_angles()[0] > SPEC.opened_angle
-    assert rec.phases[0] == 0 and rec.phases[-1] == 1
-    assert np.all(np.diff(rec.phases) >= 0)                          # 0 ... 0 1 ... 1
-    assert rec.lid_angles[rec.phases == 0].max() < math.radians(2.0)  # closed while reaching
-    n = len(rec.times)
+    assert lid_angles_per_episode(rec, "max")[0] > SPEC.opened_angle
+    assert lid_angles_per_episode(rec, "final")[0] > SPEC.opened_angle
+    phases = rec.teacher_mode
+    assert phases[0] == 0 and phases[-1] == 1
+    assert np.all(np.diff(phases) >= 0)                              # 0 ... 0 1 ... 1
+    assert rec.extras[LID_ANGLE][phases == 0].max() < math.radians(2.0)  # closed while reaching
+    n = len(rec)
     assert rec.states.shape == (n, 2 * NUM_ARM) and rec.actions.shape == (n, NUM_ARM)
     assert rec.images.shape == (n, SPEC.image_size, SPEC.image_size, 3)
     assert rec.images.dtype == np.uint8
-    np.testing.assert_allclose(np.diff(rec.times), SPEC.control_period)
+    np.testing.assert_allclose(np.diff(rec.time), SPEC.control_period)
+    assert rec.metadata["action_source"] == "motion"
+    assert rec.metadata["sim_seconds"] > 0 and rec.metadata["render_seconds"] > 0
+
+
+def test_motion_actions_are_the_arm_accelerations_and_drop_each_last_row():
+    n = 2
+    time = np.r_[np.arange(3), np.arange(2)] * 0.5
+    v = np.array([[0.0, 1.0], [1.0, 1.0], [3.0, 0.0], [5.0, 5.0], [4.0, 5.0]])
+    demos = Demonstrations(np.hstack([np.zeros((5, n)), v]), np.full((5, n), 99.0), time,
+                           [0, 0, 0, 1, 1], teacher_mode=[0, 0, 1, 0, 1],
+                           extras={LID_ANGLE: np.arange(5.0)})
+    out = motion_actions(demos)
+    np.testing.assert_allclose(out.actions, [[2.0, 0.0], [4.0, -2.0], [-2.0, 0.0]])
+    np.testing.assert_array_equal(out.episode, [0, 0, 1])
+    np.testing.assert_array_equal(out.extras[LID_ANGLE], [0.0, 1.0, 3.0])
 
 
 def test_recorded_action_is_the_one_computed_from_the_recorded_state():
@@ -136,9 +156,10 @@ def test_camera_sees_the_lid_open(one_demonstration):
 def test_oracle_two_mode_pd_opens_the_lid():
     starts = sample_start_postures(2, seed=99)
     rec = run_closed_loop(OracleSwitchController(SPEC, suitcase_goals()), starts, 7.0)
-    assert np.all(rec.final_lid_angles() > SPEC.opened_angle)
+    assert np.all(lid_angles_per_episode(rec) > SPEC.opened_angle)
+    assert rec.images is None
     for e in range(2):
-        modes = rec.episode(e).phases
+        modes = rec.select(rec.episode == e).teacher_mode
         assert modes[0] == 0 and modes[-1] == 1 and np.all(np.diff(modes) >= 0)
 
 
@@ -147,7 +168,7 @@ def test_pd_without_the_opening_mode_does_not_open_the_lid():
     via = suitcase_goals()[0]
     starts = sample_start_postures(1, seed=99)
     rec = run_closed_loop(OracleSwitchController(SPEC, np.stack([via, via])), starts, 4.0)
-    assert rec.max_lid_angles()[0] < math.radians(5.0)
+    assert lid_angles_per_episode(rec, "max")[0] < math.radians(5.0)
 
 
 def test_bad_input_gets_clear_errors():
@@ -162,6 +183,11 @@ def test_bad_input_gets_clear_errors():
     with pytest.raises(ValueError, match="q_arm must have shape"):
         SuitcaseRunner(build_suitcase_diagram(HoldStill(), render=False), "mode").reset(
             np.zeros(3))
+    with pytest.raises(ValueError, match="action_source"):
+        record_demonstrations(1, action_source="torque")
+    with pytest.raises(ValueError, match="no extras"):
+        lid_angles_per_episode(Demonstrations(np.zeros((2, 2)), np.zeros((2, 1)), [0, 1],
+                                              [0, 0]))
     with pytest.raises(ValueError, match="open_time"):
         noise = DemonstrationNoise(open_time=(0.0, 0.0))
         sample_plan(np.zeros(NUM_ARM), np.zeros((2, NUM_ARM)), np.random.default_rng(0), noise)

@@ -202,8 +202,9 @@ def suitcase_report(result, config) -> str:
              f"Made by `sdn-drake suitcase` (seed {config.seed}, {config.num_seeds} SDN restarts "
              f"with K = {config.sdn.num_modes}, {d['episodes']} kinesthetic demonstrations of "
              f"which {d['demonstrations_opened']} leave the lid past {opened:.0f}°, "
-             f"{d['frames']} frames of {d['image_size']}×{d['image_size']} RGB). Demonstration "
-             f"actions: `{d['action_source']}`. The law is u = −kp (q − goal) − kd v with the "
+             f"{d['frames']} frames of {d['image_size']}×{d['image_size']} RGB, "
+             f"{d['training_frames']} of them used for training: `{config.training_frames}`). "
+             f"Demonstration actions: `{d['action_source']}`. The law is u = −kp (q − goal) − kd v with the "
              "known gains (desired accelerations through Drake's InverseDynamics); each mode's "
              "goal is learned.", "",
              "## Identified goals", "",

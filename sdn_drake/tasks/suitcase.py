@@ -40,6 +40,7 @@ from sdn_drake.tasks.common import default_workers, provenance, run_jobs, train_
 NUM_MODES = 2
 """K: the paper's two controllers (under the lip, above the case). Chosen, not identified."""
 MODELS = ("sdn", "cnn", "mdn")
+TRAINING_FRAMES = ("holding", "all")
 CLOSED_LOOP_SEED_OFFSET = 1000
 """Closed-loop start postures are drawn with seed ``config.seed + 1000``, the demonstrations'
 with ``config.seed``: different postures."""
@@ -67,6 +68,10 @@ class SuitcasePipelineConfig:
 
     ``demonstrations``: kinesthetic openings recorded; ``action_source``: what a
     demonstration's action is (see :func:`~sdn_drake.diagrams.suitcase.record_demonstrations`);
+    ``training_frames``: ``"holding"`` trains on the frames where the arm holds still after it
+    has moved (:func:`holding_frames`, from the states alone: every joint slower than
+    ``holding_speed`` rad/s, and some joint more than ``moved_distance`` rad from the episode's
+    start), where u = -kp (q - goal) - kd v holds; ``"all"`` on every frame.
     ``trials``: closed-loop runs per model from new start postures, ``duration`` s each.
     """
 
@@ -74,6 +79,9 @@ class SuitcasePipelineConfig:
     num_seeds: int = 5
     demonstrations: int = 15
     action_source: str = "motion"
+    training_frames: str = "holding"
+    holding_speed: float = 0.05
+    moved_distance: float = 0.05
     encoder: ImageEncoderSpec = field(default_factory=ImageEncoderSpec)
     sdn: SdnConfig = field(default_factory=suitcase_sdn_config)
     baseline: BaselineConfig = field(default_factory=suitcase_baseline_config)
@@ -93,6 +101,12 @@ class SuitcasePipelineConfig:
         if self.action_source not in ACTION_SOURCES:
             raise ValueError(f"action_source must be one of {ACTION_SOURCES}, got "
                              f"{self.action_source!r}")
+        if self.training_frames not in TRAINING_FRAMES:
+            raise ValueError(f"training_frames must be one of {TRAINING_FRAMES}, got "
+                             f"{self.training_frames!r}")
+        for name in ("holding_speed", "moved_distance"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if not self.duration > 0:
             raise ValueError(f"duration must be > 0 s, got {self.duration}")
         if self.sdn.num_modes != NUM_MODES:
@@ -169,15 +183,41 @@ def restart_spread_deg(goal_sets: list[np.ndarray]) -> float:
     return float(np.degrees(np.abs(aligned - aligned.mean(0)).max()))
 
 
+def holding_frames(demos: Demonstrations, speed: float, moved: float) -> np.ndarray:
+    """(N,) bool: the frames where the arm holds still after a motion, from the states alone
+    (no phase labels): every joint slower than ``speed`` (rad/s, m/s), and some joint has been
+    more than ``moved`` (rad, m) from its episode's first position."""
+    n = demos.num_joints
+    q, v = demos.states[:, :n], demos.states[:, n:]
+    keep = np.zeros(len(demos), dtype=bool)
+    for e in np.unique(demos.episode):
+        rows = demos.episode == e
+        distance = np.abs(q[rows] - q[rows][0]).max(-1)
+        keep[rows] = np.maximum.accumulate(distance) > moved
+    return keep & (np.abs(v).max(-1) < speed)
+
+
+def training_demonstrations(demos: Demonstrations, config) -> Demonstrations:
+    """The frames the models are trained on (``config.training_frames``)."""
+    if config.training_frames == "all":
+        return demos
+    keep = holding_frames(demos, config.holding_speed, config.moved_distance)
+    if keep.sum() < NUM_MODES:
+        raise ValueError(f"only {int(keep.sum())} holding frames (speed < "
+                         f"{config.holding_speed} rad/s): record more or longer demonstrations")
+    return demos.select(keep)
+
+
 # ----------------------------------------------------------------------------- workers
 def _train_job(kind: str, data_path: str, seed: int, config: SuitcasePipelineConfig,
                out_path: str):
-    """Trains one image model on all demonstrations and saves its checkpoint."""
+    """Trains one image model on the training frames and saves its checkpoint."""
     demos = Demonstrations.load(data_path)
     family = config_from_dict(PidLawFamily, demos.metadata.get("family"),
                               f"{data_path}: metadata.family")
-    history = train_and_save({"cnn": "regressor"}.get(kind, kind), demos, family, config,
-                             seed, out_path)
+    history = train_and_save({"cnn": "regressor"}.get(kind, kind),
+                             training_demonstrations(demos, config), family, config, seed,
+                             out_path)
     return kind, seed, history
 
 
@@ -311,6 +351,7 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
             closed_loop={name: loop[0] for name, loop in loops.items()},
             opened_angle_deg=float(np.degrees(spec.opened_angle)),
             data={"frames": len(demos), "episodes": demos.num_episodes,
+                  "training_frames": len(training_demonstrations(demos, config)),
                   "image_size": spec.image_size, "action_source": config.action_source,
                   "demonstrations_opened": int(np.sum(
                       lid_angles_per_episode(demos, "final") > spec.opened_angle)),
