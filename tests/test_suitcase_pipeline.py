@@ -2,6 +2,7 @@ import json
 
 import numpy as np
 import pytest
+from pydrake.systems.analysis import Simulator
 
 from sdn_drake.cli import main
 from sdn_drake.diagrams.suitcase import DEFAULT_SUITCASE, build_suitcase_diagram
@@ -44,17 +45,16 @@ def test_baselines_drive_the_same_pd_law_from_images(quick_suitcase_run):
     cnn = controller_for(out / "checkpoints" / "cnn.npz")
     assert isinstance(sdn, SdnController) and type(cnn) is LawPolicyController
     handles = build_suitcase_diagram(cnn)
-    context = handles.diagram.CreateDefaultContext()
+    simulator = Simulator(handles.diagram)
+    simulator.Initialize()                        # the initialisation event computes the action
+    context = simulator.get_context()
     cnn_context = cnn.GetMyContextFromRoot(context)
     image = handles.camera.color_image_output_port().Eval(
         handles.camera.GetMyContextFromRoot(context))
-    state = cnn.get_input_port(0).Eval(cnn_context)
-    policy = Policy(out / "checkpoints" / "cnn.npz")
-    expected = policy.action(state, np.asarray(image.data))
-    handles.diagram.ForcedPublish(context)
-    state_update = cnn.AllocateDiscreteVariables()
-    cnn.CalcForcedDiscreteVariableUpdate(cnn_context, state_update)
-    np.testing.assert_allclose(state_update.get_vector(0).get_value(), expected, atol=1e-9)
+    state = cnn.GetInputPort("state").Eval(cnn_context)
+    expected = Policy(out / "checkpoints" / "cnn.npz").action(state, np.asarray(image.data))
+    np.testing.assert_allclose(cnn.GetOutputPort("action").Eval(cnn_context), expected,
+                               atol=1e-9)
 
 
 def test_mode_matching_and_restart_spread():

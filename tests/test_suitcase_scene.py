@@ -135,7 +135,7 @@ def test_recorded_action_is_the_one_computed_from_the_recorded_state():
     runner.reset(start)
     demonstrator.set_plan(runner.controller_context, plan)
     rec = runner.run(30)
-    for t, x, u, phase in zip(rec.times, rec.states, rec.actions, rec.phases):
+    for t, x, u, phase in zip(rec.time, rec.states, rec.actions, rec.teacher_mode):
         q_ref, v_ref, a_ref = plan.reference(t)
         expected = a_ref + demonstrator.kp * (q_ref - x[:NUM_ARM]) + \
             demonstrator.kd * (v_ref - x[NUM_ARM:])
