@@ -301,7 +301,9 @@ def figures_stage(work: Path, demos: Demonstrations, closed: Demonstrations,
     figures.lid_and_mode_figure(work / "lid_and_mode.png", first, episode, sdn,
                                 np.degrees(spec.opened_angle))
     figures.switching_sequence_figure(work / "switching_sequence.png", sdn, mdn, first.images,
-                                      first.teacher_mode)
+                                      first.teacher_mode, spec.control_period,
+                                      ["under the lip", "opening"],
+                                      [figures.MODE_COLOURS(0), figures.MODE_COLOURS(2)])
 
 
 # ----------------------------------------------------------------------------- pipeline
