@@ -107,7 +107,7 @@ class ModelDescription:
         shapes = {}
         out = self.output_dim()
         if self.observation == "state":
-            d = feature_dim(self.family.num_joints, self.family.wrap_error)
+            d = feature_dim(self.family.num_joints, self.family.wrap_mask)
             shapes["encoder.feature_mean"] = shapes["encoder.feature_std"] = (d,)
             widths = [d, *self.encoder.hidden, out]
             for i, (w_in, w_out) in enumerate(zip(widths[:-1], widths[1:])):

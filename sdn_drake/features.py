@@ -12,23 +12,35 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
-def state_features(states, periodic: bool):
-    """(..., 2n) states -> (..., 3n) features if ``periodic`` else the states themselves.
+def _periodic_mask(periodic, num_joints: int) -> np.ndarray:
+    return np.broadcast_to(np.asarray(periodic, dtype=bool), (num_joints,))
 
-    Works for numpy arrays and torch tensors.
+
+def state_features(states, periodic):
+    """(..., 2n) states -> features: ``[cos q_w, sin q_w, q_r, v]`` where ``q_w`` are the
+    positions of the periodic joints and ``q_r`` the others (so all periodic: ``[cos q, sin q,
+    v]``; none: the states themselves).
+
+    ``periodic`` is one bool for every joint or one per joint. Works for numpy arrays and torch
+    tensors.
     """
-    if not periodic:
-        return states
     n = states.shape[-1] // 2
+    mask = _periodic_mask(periodic, n)
+    if not mask.any():
+        return states
     q, v = states[..., :n], states[..., n:]
+    wrapped, plain = np.flatnonzero(mask), np.flatnonzero(~mask)
     if isinstance(states, np.ndarray):
-        return np.concatenate([np.cos(q), np.sin(q), v], axis=-1)
+        qw = q[..., wrapped]
+        return np.concatenate([np.cos(qw), np.sin(qw), q[..., plain], v], axis=-1)
     import torch  # only reached with torch tensors: inference never imports torch
-    return torch.cat([torch.cos(q), torch.sin(q), v], dim=-1)
+    qw = q[..., torch.as_tensor(wrapped)]
+    return torch.cat([torch.cos(qw), torch.sin(qw), q[..., torch.as_tensor(plain)], v], dim=-1)
 
 
-def feature_dim(num_joints: int, periodic: bool) -> int:
-    return 3 * num_joints if periodic else 2 * num_joints
+def feature_dim(num_joints: int, periodic) -> int:
+    """Width of :func:`state_features`."""
+    return 2 * num_joints + int(_periodic_mask(periodic, num_joints).sum())
 
 
 @dataclass

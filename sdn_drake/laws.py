@@ -3,15 +3,18 @@
 A mode's law acts on a joint state ``x = [q, v]`` (``n`` positions, ``n`` velocities; Drake's
 ordering of a plant's state port) and gives an ``n``-dimensional action (fully actuated)::
 
-    e = wrap(q - reference)                 # wrapped to [-pi, pi) when ``wrap_error`` is set
+    e = wrap(q - reference)                 # wrapped to [-pi, pi) on the joints that wrap
     I = dt * sum_{l=1..L} (q_{k-l} - reference)   # windowed integral, L = ``integral_window``
     u = kp * e + kd * v + ki * I            # element-wise gains (diagonal), signed as in the paper
-    u = clip(u, -action_limit, action_limit)
+    u = clip(u, -limit, limit)              # per joint (``action_limit`` or ``action_limits``)
     observed u ~ N(u, noise^2) before the clip (saturated samples are censored observations)
 
 Gains are *signed* (the paper's ``u = Kp (x - mu)`` convention), so positive velocity feedback (a
 pendulum's pump law) is ``kd > 0``. Units: ``q`` in rad (or m for prismatic joints), ``v`` in rad/s,
 ``u`` in N·m (or N), ``kp`` in N·m/rad, ``kd`` in N·m·s/rad, ``ki`` in N·m/(rad·s), noise in N·m.
+A family with ``actuation: acceleration`` gives desired accelerations instead (``u`` in rad/s^2,
+``kp`` in 1/s^2, ``kd`` in 1/s, noise in rad/s^2), which the plant side turns into torques with
+Drake's ``InverseDynamics`` (as the inspection arm's PD does).
 
 Which of ``kp, kd, ki, reference, log_noise`` a model learns per mode, and the fixed values of the
 rest, are the family's choice. The learned ones are packed, in :data:`PARAMETER_NAMES` order, into one
@@ -29,6 +32,7 @@ from typing import Mapping
 import numpy as np
 
 PARAMETER_NAMES = ("kp", "kd", "ki", "reference", "log_noise")
+ACTUATIONS = ("torque", "acceleration")
 """The law's parameters, each a vector of ``num_joints`` numbers, in packing order."""
 
 _SATURATION_TOLERANCE = 1e-6
@@ -51,10 +55,19 @@ class PidLawFamily:
         learned: names from :data:`PARAMETER_NAMES` learned per mode (kept in that order).
         fixed: values (length n, or one value for every joint) of the parameters that are not
             learned; missing ones are 0 (``log_noise`` missing means log(0.1)).
-        wrap_error: wrap the position error to [-pi, pi) (continuous revolute joints).
-        action_limit: symmetric actuator limit (N·m), or None for no saturation.
+        wrap_error: wrap the position error to [-pi, pi) on every joint (continuous revolute
+            joints).
+        wrap_joints: per joint, whether its error wraps (length n); empty: ``wrap_error``
+            decides for all joints. Giving both with ``wrap_error`` true is an error.
+        action_limit: symmetric actuator limit of every joint (N·m, or rad/s^2 for an
+            acceleration-level law), or None for no saturation.
+        action_limits: per joint, its symmetric limit or None (no limit on that joint);
+            empty: ``action_limit`` decides. Giving both is an error.
         integral_window: L, the number of past samples in the integral term (0: no integral).
-        dt: sample period of the law (s), used by the integral term.
+        dt: sample (control) period of the law (s), used by the integral term and by the
+            controllers that run the law.
+        actuation: "torque" (the law's output is the joint effort) or "acceleration" (desired
+            joint accelerations, turned into efforts by inverse dynamics on the plant side).
     """
 
     num_joints: int = 1
@@ -64,6 +77,9 @@ class PidLawFamily:
     action_limit: float | None = None
     integral_window: int = 0
     dt: float = 0.05
+    wrap_joints: list[bool] = field(default_factory=list)
+    action_limits: list[float | None] = field(default_factory=list)
+    actuation: str = "torque"
 
     def __post_init__(self):
         self.validate()
@@ -102,12 +118,59 @@ class PidLawFamily:
         self.fixed = fixed
         if self.action_limit is not None and not self.action_limit > 0:
             raise ValueError(f"PidLawFamily.action_limit must be > 0, got {self.action_limit}")
+        self._check_per_joint()
+        if self.actuation not in ACTUATIONS:
+            raise ValueError(f"PidLawFamily.actuation must be one of {ACTUATIONS}, got "
+                             f"{self.actuation!r}")
         if self.integral_window < 0:
             raise ValueError("PidLawFamily.integral_window must be >= 0")
         if ("ki" in self.learned or "ki" in self.fixed) and self.integral_window == 0:
             raise ValueError("PidLawFamily: a ki term needs integral_window >= 1")
         if not self.dt > 0:
             raise ValueError(f"PidLawFamily.dt must be > 0, got {self.dt}")
+
+    def _check_per_joint(self):
+        n = self.num_joints
+        self.wrap_joints = list(self.wrap_joints)
+        self.action_limits = list(self.action_limits)
+        if self.wrap_joints:
+            if len(self.wrap_joints) != n or not all(isinstance(w, bool)
+                                                     for w in self.wrap_joints):
+                raise ValueError(f"PidLawFamily.wrap_joints must be {n} booleans (one per "
+                                 f"joint) or empty, got {self.wrap_joints!r}")
+            if self.wrap_error and not all(self.wrap_joints):
+                raise ValueError("PidLawFamily: wrap_error is true but wrap_joints leaves some "
+                                 "joints unwrapped; give one of the two")
+        if self.action_limits:
+            if self.action_limit is not None:
+                raise ValueError("PidLawFamily: give action_limit (every joint) or "
+                                 "action_limits (per joint), not both")
+            if len(self.action_limits) != n:
+                raise ValueError(f"PidLawFamily.action_limits must have {n} entries (a limit "
+                                 f"or null per joint), got {self.action_limits!r}")
+            for j, limit in enumerate(self.action_limits):
+                if limit is not None and not (isinstance(limit, (int, float))
+                                              and math.isfinite(limit) and limit > 0):
+                    raise ValueError(f"PidLawFamily.action_limits[{j}] must be > 0 or null, "
+                                     f"got {limit!r}")
+            self.action_limits = [None if x is None else float(x) for x in self.action_limits]
+
+    @property
+    def wrap_mask(self) -> np.ndarray:
+        """(n,) bool: the joints whose position error wraps to [-pi, pi)."""
+        if self.wrap_joints:
+            return np.array(self.wrap_joints, dtype=bool)
+        return np.full(self.num_joints, bool(self.wrap_error))
+
+    @property
+    def limit_vector(self) -> np.ndarray | None:
+        """(n,) actuator limits with inf on unlimited joints, or None when no joint saturates."""
+        if self.action_limits:
+            limits = np.array([np.inf if x is None else x for x in self.action_limits])
+            return None if np.all(np.isinf(limits)) else limits
+        if self.action_limit is None:
+            return None
+        return np.full(self.num_joints, float(self.action_limit))
 
     @property
     def num_learned(self) -> int:
@@ -155,8 +218,9 @@ class PidLawFamily:
         only when the family has an integral term.
         """
         e = np.asarray(q) - params["reference"]
-        if self.wrap_error:
-            e = wrap_angle(e)
+        mask = self.wrap_mask
+        if mask.any():
+            e = np.where(mask, wrap_angle(e), e)
         u = params["kp"] * e + params["kd"] * np.asarray(v)
         if self.has_integral:
             if history_sum is None or history_count is None:
@@ -167,10 +231,15 @@ class PidLawFamily:
         return u
 
     def saturate(self, u):
-        """Clips an action to the actuator limit (numpy or torch)."""
-        if self.action_limit is None:
+        """Clips an action to the actuator limits, joint by joint (numpy or torch)."""
+        limits = self.limit_vector
+        if limits is None:
             return u
-        return u.clip(-self.action_limit, self.action_limit)
+        if not isinstance(u, np.ndarray) and hasattr(u, "clamp"):
+            import torch
+            limits = torch.as_tensor(limits, dtype=u.dtype)
+            return torch.maximum(torch.minimum(u, limits), -limits)
+        return np.clip(u, -limits, limits)
 
     def action(self, params, q, v, history_sum=None, history_count=None) -> np.ndarray:
         """Saturated law output (N·m)."""
@@ -189,8 +258,10 @@ class PidLawFamily:
     def action_mean_torch(self, params, q, v, history_sum=None, history_count=None):
         """Torch version of :meth:`action_mean` (same formula, differentiable)."""
         e = q - params["reference"]
-        if self.wrap_error:
-            e = wrap_angle(e)
+        mask = self.wrap_mask
+        if mask.any():
+            import torch
+            e = torch.where(torch.as_tensor(mask), wrap_angle(e), e)
         u = params["kp"] * e + params["kd"] * v
         if self.has_integral:
             u = u + params["ki"] * self.dt * (history_sum - history_count[..., None]
@@ -207,24 +278,33 @@ class PidLawFamily:
         """
         mean = self.action_mean_torch(params, q, v, history_sum, history_count)
         return censored_normal_log_prob(mean, params["log_noise"], action,
-                                        self.action_limit).sum(-1)
+                                        self.limit_vector).sum(-1)
 
 
-def censored_normal_log_prob(mean, log_sigma, action, limit: float | None):
+def censored_normal_log_prob(mean, log_sigma, action, limit):
     """Element-wise log-likelihood of ``action = clip(mean + N(0, sigma^2), -limit, limit)``.
 
     Inside the limits: the Gaussian log-density. At a limit (within 1e-6): the log-probability
-    that the unclipped action lay beyond it, ``log Phi((mean - limit) / sigma)``. Torch tensors.
+    that the unclipped action lay beyond it, ``log Phi((mean - limit) / sigma)``. Torch tensors;
+    ``limit`` is None, one number, or one per joint (last axis; inf: that joint never
+    saturates).
     """
     import torch
     sigma = log_sigma.exp()
     z = (action - mean) / sigma
     ll = -0.5 * z * z - log_sigma - 0.5 * math.log(2.0 * math.pi)
     if limit is not None:
-        upper = action >= limit - _SATURATION_TOLERANCE
-        lower = action <= -limit + _SATURATION_TOLERANCE
-        ll = torch.where(upper, torch.special.log_ndtr((mean - limit) / sigma), ll)
-        ll = torch.where(lower, torch.special.log_ndtr((-limit - mean) / sigma), ll)
+        limit = torch.as_tensor(limit, dtype=mean.dtype)
+        finite = torch.isfinite(limit)
+        safe = torch.where(finite, limit, torch.zeros_like(limit))
+        upper = finite & (action >= safe - _SATURATION_TOLERANCE)
+        lower = finite & (action <= -safe + _SATURATION_TOLERANCE)
+        # (The tails are evaluated only where they are used, so that no gradient sees inf.)
+        zero = torch.zeros_like(mean)
+        ll = torch.where(upper, torch.special.log_ndtr(torch.where(upper, (mean - safe) / sigma,
+                                                                   zero)), ll)
+        ll = torch.where(lower, torch.special.log_ndtr(torch.where(lower, (-safe - mean) / sigma,
+                                                                   zero)), ll)
     return ll
 
 

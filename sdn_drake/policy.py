@@ -27,7 +27,7 @@ class _StateEncoder:
     """Evaluates the torch StateEncoder layout (features, standardisation, MLP) from arrays."""
 
     def __init__(self, description: ModelDescription, arrays: dict):
-        self.periodic = description.family.wrap_error
+        self.periodic = description.family.wrap_mask
         self.mean = arrays["encoder.feature_mean"]
         self.std = arrays["encoder.feature_std"]
         depth = len(description.encoder.hidden) + 1
@@ -193,8 +193,9 @@ class Policy:
             return self.family.action(params, state[..., :n], state[..., n:])
         out, _ = self._encode(observation)
         if self.model == "regressor":
-            limit = self.family.action_limit
-            return out if limit is None else limit * np.tanh(out)
+            limit = self.family.limit_vector
+            return out if limit is None else np.where(np.isfinite(limit),
+                                                      np.nan_to_num(limit, posinf=0.0) * np.tanh(out), out)
         k = self.num_modes
         means = out[..., k:k + k * n].reshape(out.shape[:-1] + (k, n))
         best = out[..., :k].argmax(-1)

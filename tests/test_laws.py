@@ -81,3 +81,85 @@ def test_family_rejects_bad_config(bad):
     kwargs.update(bad)
     with pytest.raises(ValueError):
         PidLawFamily(**kwargs)
+
+
+def _mixed_family(**overrides):
+    settings = dict(num_joints=3, learned=["kp", "kd", "reference", "log_noise"],
+                    wrap_joints=[True, False, True], action_limits=[1.5, None, 0.7])
+    settings.update(overrides)
+    return PidLawFamily(**settings)
+
+
+def test_per_joint_wrap_and_limits_numpy_and_torch_agree():
+    family = _mixed_family()
+    rng = np.random.default_rng(1)
+    packed = rng.normal(size=(50, family.num_learned))
+    q, v = rng.normal(size=(50, 3)) * 5, rng.normal(size=(50, 3)) * 3
+    params = family.unpack(packed)
+    expected = family.action(params, q, v)
+    t = torch.as_tensor
+    got = family.saturate(family.action_mean_torch(family.unpack_torch(t(packed)), t(q), t(v)))
+    np.testing.assert_allclose(got.numpy(), expected, rtol=1e-12, atol=1e-12)
+    # joint 1 is neither wrapped nor limited; joints 0 and 2 are both
+    e = q - params["reference"]
+    np.testing.assert_allclose(expected[:, 1], params["kp"][:, 1] * e[:, 1]
+                               + params["kd"][:, 1] * v[:, 1])
+    assert np.abs(expected[:, 0]).max() <= 1.5 and np.abs(expected[:, 2]).max() <= 0.7
+    assert np.abs(expected[:, 1]).max() > 1.5
+    np.testing.assert_array_equal(family.wrap_mask, [True, False, True])
+    np.testing.assert_array_equal(family.limit_vector, [1.5, np.inf, 0.7])
+
+
+def test_per_joint_censoring_and_gradients_are_finite():
+    family = _mixed_family(learned=["kp", "log_noise"])
+    mean = torch.tensor([[5.0, 5.0, -5.0]], dtype=torch.float64, requires_grad=True)
+    action = torch.tensor([[1.5, 5.0, -0.7]], dtype=torch.float64)
+    ll = censored_normal_log_prob(mean, torch.zeros(1, 3, dtype=torch.float64), action,
+                                  family.limit_vector)
+    ll.sum().backward()
+    assert torch.all(torch.isfinite(mean.grad))
+    from scipy.stats import norm
+    np.testing.assert_allclose(ll.detach().numpy()[0], [norm.logcdf(3.5), norm.logpdf(0.0),
+                                                        norm.logcdf(4.3)], rtol=1e-10)
+
+
+def test_per_joint_family_round_trips_yaml_and_features_match():
+    family = _mixed_family(actuation="acceleration")
+    text = dump_config(family)
+    assert "action_limits: [1.5, null, 0.7]" in text
+    assert config_from_yaml(PidLawFamily, text, "test") == family
+    assert config_from_dict(PidLawFamily, config_to_dict(family), "test") == family
+    from sdn_drake.features import feature_dim, state_features
+    states = np.random.default_rng(2).normal(size=(4, 6))
+    features = state_features(states, family.wrap_mask)
+    assert features.shape == (4, feature_dim(3, family.wrap_mask)) == (4, 8)
+    np.testing.assert_allclose(features, np.c_[np.cos(states[:, [0, 2]]),
+                                               np.sin(states[:, [0, 2]]), states[:, 1:2],
+                                               states[:, 3:]])
+    np.testing.assert_allclose(state_features(torch.as_tensor(states), family.wrap_mask).numpy(),
+                               features)
+    # all joints wrapped is the earlier layout exactly
+    np.testing.assert_allclose(state_features(states, [True] * 3), state_features(states, True))
+
+
+@pytest.mark.parametrize("bad", [dict(wrap_joints=[True]), dict(action_limits=[1.0, 0.0, None]),
+                                 dict(action_limit=1.0), dict(actuation="velocity"),
+                                 dict(wrap_error=True)])
+def test_per_joint_family_rejects_bad_fields(bad):
+    with pytest.raises(ValueError):
+        _mixed_family(**bad)
+
+
+@pytest.mark.parametrize("name", ["pendulum", "arm"])
+def test_checkpoints_written_at_d7cc5e9_still_load_and_act_the_same(name):
+    """Checkpoints made by the code at commit d7cc5e9 (before per-joint wrap and limits and
+    the actuation field; see tests/data) load, and give the actions they gave then."""
+    from pathlib import Path
+
+    import sdn_drake
+    data = Path(__file__).parent / "data"
+    policy = sdn_drake.load(data / f"d7cc5e9_{name}_sdn.npz")
+    probe = np.load(data / f"d7cc5e9_{name}_probe.npz")
+    np.testing.assert_array_equal(policy.mode(probe["states"]), probe["modes"])
+    np.testing.assert_allclose(policy.action(probe["states"]), probe["actions"], rtol=1e-12)
+    assert policy.family.actuation == "torque" and policy.family.action_limits == []

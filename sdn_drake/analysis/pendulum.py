@@ -48,7 +48,7 @@ def check_pendulum_checkpoint(policy: Policy):
         problems.append(f"its switch reads the {policy.observation}, not the state")
     if family.num_joints != 1:
         problems.append(f"it has {family.num_joints} joints, not 1")
-    if not family.wrap_error:
+    if not family.wrap_mask.all():
         problems.append("its position error is not wrapped")
     if family.has_integral:
         problems.append("its laws have an integral term")

@@ -36,7 +36,7 @@ def build_encoder(spec: EncoderSpec, family: PidLawFamily, out_dim: int) -> nn.M
     """The torch module that a spec describes, with ``out_dim`` outputs."""
     if spec.type == "image":
         return ImageEncoder(spec, out_dim)
-    return StateEncoder(family.num_joints, family.wrap_error, spec.hidden, out_dim)
+    return StateEncoder(family.num_joints, family.wrap_mask, spec.hidden, out_dim)
 
 
 
@@ -46,7 +46,7 @@ class StateEncoder(nn.Module):
     observation = "state"
     eval_batch = None          # evaluates any number of states at once
 
-    def __init__(self, num_joints: int, periodic: bool, hidden: list[int], out_dim: int):
+    def __init__(self, num_joints: int, periodic, hidden: list[int], out_dim: int):
         super().__init__()
         self.num_joints = num_joints
         self.periodic = periodic
@@ -70,7 +70,7 @@ class StateEncoder(nn.Module):
         return self.net(self.features(states))
 
 
-def standardisation(states: torch.Tensor, periodic: bool):
+def standardisation(states: torch.Tensor, periodic):
     """(mean, std) of the state features; std floored at 1e-6 for constant features."""
     f = state_features(states, periodic)
     return f.mean(0), f.std(0).clamp_min(1e-6)

@@ -122,16 +122,16 @@ def _local_gain_fit(family: PidLawFamily, states, actions, neighbours: torch.Ten
     family's fixed reference, and the residual spread (N·m); None when too few samples are
     unsaturated."""
     n = family.num_joints
-    limit = family.action_limit
+    limits = family.limit_vector
     fixed = _fixed_parameters(family, states.dtype)
     q, v, u = states[neighbours, :n], states[neighbours, n:], actions[neighbours]
     e = q - fixed["reference"]
-    if family.wrap_error:
-        e = wrap_angle(e)
+    wrap = torch.as_tensor(family.wrap_mask)
+    e = torch.where(wrap, wrap_angle(e), e)
     gains, residuals = {}, []
     for j in range(n):
-        keep = torch.ones(len(u), dtype=torch.bool) if limit is None else (
-            u[:, j].abs() < limit - 1e-6)
+        keep = torch.ones(len(u), dtype=torch.bool) if limits is None else (
+            u[:, j].abs() < limits[j] - 1e-6)
         names = [name for name in ("kp", "kd") if name in family.learned]
         if keep.sum() < 2 * len(names) or not names:
             return None
@@ -155,8 +155,8 @@ def _explained(family: PidLawFamily, states, actions, gains, tolerance):
     params.update(gains)
     mean = family.action_mean_torch(params, states[:, :n], states[:, n:])
     ok = (mean - actions).abs() <= tolerance
-    if family.action_limit is not None:
-        limit = family.action_limit
+    if family.limit_vector is not None:
+        limit = torch.as_tensor(family.limit_vector, dtype=states.dtype)
         upper = actions >= limit - 1e-6
         lower = actions <= -limit + 1e-6
         ok = torch.where(upper, mean >= limit - tolerance, ok)
@@ -168,8 +168,8 @@ def local_law_fit(family: PidLawFamily, states, actions, num_modes: int, setting
                   generator: torch.Generator):
     """K gain dicts, each a law fitted around one of ``init_candidates`` anchors and picked
     greedily to explain the most demonstrations; None when fewer than K could be fitted."""
-    mean, std = standardisation(states, family.wrap_error)
-    features = (state_features(states, family.wrap_error) - mean) / std
+    mean, std = standardisation(states, family.wrap_mask)
+    features = (state_features(states, family.wrap_mask) - mean) / std
     anchors = torch.randint(len(states), (settings.init_candidates,), generator=generator)
     candidates, spreads = [], []
     for anchor in anchors:

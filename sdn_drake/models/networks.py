@@ -17,6 +17,7 @@ States are ``[q, v]`` (B, 2n) in Drake's order; actions (B, n) in the family's u
 
 import math
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -146,7 +147,7 @@ class MixtureDensityNetwork(nn.Module):
         else:
             logits, means, log_std = self(observations)
             per_component = censored_normal_log_prob(means, log_std, actions[:, None, :],
-                                                     self.family.action_limit).sum(-1)
+                                                     self.family.limit_vector).sum(-1)
         return mixture_log_likelihood(torch.log_softmax(logits, -1), per_component)
 
 
@@ -171,8 +172,12 @@ class Regressor(nn.Module):
         out = self.encoder(observations)
         if self.target == "law":
             return out.double() + self.output_offset
-        limit = self.family.action_limit
-        return out if limit is None else limit * torch.tanh(out)
+        limit = self.family.limit_vector
+        if limit is None:
+            return out
+        finite = torch.as_tensor(np.isfinite(limit))
+        return torch.where(finite, torch.as_tensor(np.nan_to_num(limit, posinf=0.0),
+                                                   dtype=out.dtype) * torch.tanh(out), out)
 
     def log_likelihood(self, observations, states, actions, history=None):
         if self.target != "law":
