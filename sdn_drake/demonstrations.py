@@ -5,10 +5,18 @@ episode index, optionally camera images, the teacher's mode (ground truth for ev
 no training loss, initialisation or restart choice ever reads it) and JSON metadata. It is stored
 as one ``.npz`` of plain arrays read with ``allow_pickle=False``: loading never runs code from
 the file.
+
+Readers for a user's own data: :func:`read_csv` (a CSV with the header of :data:`CSV_HELP`),
+:func:`from_drake_logs` (``VectorLog`` s of a plant's state and of the actuation, as
+``LogVectorOutput`` records them), :meth:`Demonstrations.from_arrays`, and
+:func:`read_demonstrations`, which picks the reader by the file's suffix.
 """
 
+import csv
 import json
+import re
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -17,6 +25,12 @@ from sdn_drake.files import atomic_write, read_npz
 FORMAT = "sdn-drake-demonstrations-v2"
 _READABLE = (FORMAT, "sdn-drake-demonstrations-v1")
 _ARRAYS = ("states", "actions", "time", "episode", "teacher_mode", "images")
+CSV_HELP = ("one row per control sample; header columns q0..q{n-1} (positions, rad or m), "
+            "v0..v{n-1} (velocities, rad/s or m/s), u0..u{n-1} (the action applied from this "
+            "sample to the next), episode (integer, rows of an episode contiguous), optional "
+            "time (s, increasing within an episode; else pass period) and optional mode "
+            "(the demonstrator's mode, for evaluation only)")
+_TIME_TOLERANCE = 1e-9
 
 
 class DemonstrationError(ValueError):
@@ -163,6 +177,29 @@ class Demonstrations:
                               self.episode[rows], pick(self.teacher_mode), pick(self.images),
                               dict(self.metadata))
 
+    @classmethod
+    def concatenate(cls, parts: list["Demonstrations"],
+                    metadata: dict | None = None) -> "Demonstrations":
+        """One set from several (episodes renumbered 0, 1, ... in order; teacher modes and
+        images kept only when every part has them; metadata: the given dict or the first
+        part's)."""
+        if not parts:
+            raise DemonstrationError("demonstrations: nothing to concatenate")
+        episodes, offset = [], 0
+        for part in parts:
+            order = np.r_[0, np.cumsum(part.episode[1:] != part.episode[:-1])]
+            episodes.append(order + offset)
+            offset += int(order[-1]) + 1
+
+        def joined(name):
+            values = [getattr(p, name) for p in parts]
+            return None if any(v is None for v in values) else np.concatenate(values)
+        return cls(np.concatenate([p.states for p in parts]),
+                   np.concatenate([p.actions for p in parts]),
+                   np.concatenate([p.time for p in parts]), np.concatenate(episodes),
+                   joined("teacher_mode"), joined("images"),
+                   dict(parts[0].metadata if metadata is None else metadata))
+
     def save(self, path):
         """Writes one compressed ``.npz`` atomically (temporary file, then rename)."""
         arrays = {name: getattr(self, name) for name in _ARRAYS
@@ -195,3 +232,252 @@ class Demonstrations:
         except DemonstrationError as err:
             raise DemonstrationError(f"{path}: {str(err).removeprefix('demonstrations: ')}") \
                 from err
+
+
+# --------------------------------------------------------------------------- readers
+def read_demonstrations(path, period: float | None = None) -> "Demonstrations":
+    """Demonstrations from a file: ``.npz`` (written by :meth:`Demonstrations.save`) or
+    ``.csv`` (see :func:`read_csv`; ``period`` in s when it has no time column)."""
+    path = Path(path)
+    if path.suffix.lower() == ".npz":
+        return Demonstrations.load(path)
+    if path.suffix.lower() == ".csv":
+        return read_csv(path, period)
+    raise DemonstrationError(f"{path}: unknown demonstrations format {path.suffix!r}; expected "
+                             ".npz (sdn-drake) or .csv ({CSV_HELP})")
+
+
+def _csv_columns(path: Path, header: list[str]) -> tuple[int, dict[str, int]]:
+    """(n, column index of every name) from a CSV header; DemonstrationError naming what is
+    wrong."""
+    names = [h.strip() for h in header]
+    seen = {}
+    for i, name in enumerate(names):
+        if name in seen:
+            raise DemonstrationError(f"{path}: column {name!r} appears twice (columns "
+                                     f"{seen[name] + 1} and {i + 1})")
+        seen[name] = i
+        if not (re.fullmatch(r"[qvu]\d+", name) or name in ("episode", "time", "mode")):
+            raise DemonstrationError(f"{path}: unknown column {name!r} (column {i + 1}); "
+                                     f"expected {CSV_HELP}")
+    joints = {letter: sorted(int(n[1:]) for n in names if n[:1] == letter and n[1:].isdigit())
+              for letter in "qvu"}
+    n = len(joints["q"])
+    for letter, what in (("q", "positions"), ("v", "velocities"), ("u", "actions")):
+        if joints[letter] != list(range(n)) or n == 0:
+            found = [letter + str(j) for j in joints[letter]]
+            raise DemonstrationError(f"{path}: {what} columns are {found}; expected "
+                                     f"{letter}0..{letter}{max(n - 1, 0)} (one per joint, as "
+                                     "many as the q columns)")
+    if "episode" not in seen:
+        raise DemonstrationError(f"{path}: no 'episode' column; expected {CSV_HELP}")
+    return n, seen
+
+
+def read_csv(path, period: float | None = None) -> Demonstrations:
+    """Demonstrations from a CSV file with a header (see :data:`CSV_HELP`).
+
+    Args:
+        path: the file.
+        period: the control period (s), needed only when there is no ``time`` column (time
+            then restarts at 0 in every episode); with a time column it must match the
+            spacing of the samples when given.
+    Raises:
+        DemonstrationError naming the file, the line (1 is the header) and the column of the
+        first problem: a missing or unknown column, a short row, a value that is not a number,
+        NaN or inf, an episode whose rows are not contiguous, time that does not increase
+        within an episode, or an episode of one sample (no transition to learn from).
+    """
+    path = Path(path)
+    try:
+        with open(path, newline="") as f:
+            rows = list(csv.reader(f))
+    except OSError as err:
+        raise DemonstrationError(f"{path}: cannot read the CSV file ({err.strerror})") from err
+    except (UnicodeDecodeError, csv.Error) as err:
+        raise DemonstrationError(f"{path}: not a CSV text file ({err})") from err
+    if not rows:
+        raise DemonstrationError(f"{path}: empty file; expected a header: {CSV_HELP}")
+    n, columns = _csv_columns(path, rows[0])
+    body = [(line, row) for line, row in enumerate(rows[1:], start=2) if any(c.strip()
+                                                                             for c in row)]
+    if not body:
+        raise DemonstrationError(f"{path}: no data rows after the header")
+    names = rows[0]
+    values = np.empty((len(body), len(names)))
+    for r, (line, row) in enumerate(body):
+        if len(row) != len(names):
+            raise DemonstrationError(f"{path}: line {line} has {len(row)} fields, the header "
+                                     f"{len(names)}")
+        for c, text in enumerate(row):
+            try:
+                values[r, c] = float(text)
+            except ValueError:
+                raise DemonstrationError(f"{path}: line {line}, column {names[c].strip()!r}: "
+                                         f"{text!r} is not a number") from None
+            if not np.isfinite(values[r, c]):
+                raise DemonstrationError(f"{path}: line {line}, column {names[c].strip()!r}: "
+                                         f"{text.strip()} (every value must be finite)")
+    lines = np.array([line for line, _ in body])
+
+    def column(name):
+        return values[:, columns[name]]
+
+    def whole(name):
+        value = column(name)
+        bad = value != np.round(value)
+        if bad.any():
+            r = _first_bad_row(bad)
+            raise DemonstrationError(f"{path}: line {lines[r]}, column {name!r}: {value[r]} "
+                                     "is not a whole number")
+        return value.astype(np.int64)
+
+    episode = whole("episode")
+    _check_episodes(episode, lines, str(path), "line")
+    if "time" in columns:
+        time = column("time")
+        _check_time(time, episode, lines, str(path), "line", period)
+    elif period is None:
+        raise DemonstrationError(f"{path}: no 'time' column; give the control period "
+                                 "(period=..., or --period) to time the samples")
+    else:
+        time = None
+    states = np.stack([column(f"{x}{j}") for x in "qv" for j in range(n)], 1)
+    actions = np.stack([column(f"u{j}") for j in range(n)], 1)
+    mode = whole("mode") if "mode" in columns else None
+    metadata = {"source": str(path), "format": "csv"}
+    try:
+        if time is None:
+            return Demonstrations.from_arrays(states, actions, period, episode, mode,
+                                              metadata=metadata)
+        return Demonstrations(states, actions, time, episode, mode, metadata=metadata)
+    except DemonstrationError as err:
+        raise DemonstrationError(f"{path}: {str(err).removeprefix('demonstrations: ')}") \
+            from err
+
+
+def _check_episodes(episode: np.ndarray, rows: np.ndarray, source: str, unit: str):
+    """Contiguous episodes of at least two samples; DemonstrationError naming the row."""
+    starts = np.flatnonzero(np.r_[True, episode[1:] != episode[:-1]])
+    seen = set()
+    for i, start in enumerate(starts):
+        end = starts[i + 1] if i + 1 < len(starts) else len(episode)
+        label = int(episode[start])
+        if label in seen:
+            raise DemonstrationError(f"{source}: {unit} {rows[start]}: episode {label} starts "
+                                     "again; the rows of an episode must be contiguous")
+        seen.add(label)
+        if end - start < 2:
+            raise DemonstrationError(f"{source}: {unit} {rows[start]}: episode {label} has "
+                                     "one sample; an episode needs at least two")
+
+
+def _check_time(time: np.ndarray, episode: np.ndarray, rows: np.ndarray, source: str,
+                unit: str, period: float | None):
+    same = episode[1:] == episode[:-1]
+    step = np.diff(time)
+    backwards = same & (step <= 0)
+    if backwards.any():
+        r = _first_bad_row(backwards) + 1
+        raise DemonstrationError(f"{source}: {unit} {rows[r]}, column 'time': {time[r]} s "
+                                 f"does not increase (previous {time[r - 1]} s in the same "
+                                 "episode)")
+    if period is not None:
+        off = same & (np.abs(step - period) > 1e-6 * max(period, 1.0))
+        if off.any():
+            r = _first_bad_row(off) + 1
+            raise DemonstrationError(f"{source}: {unit} {rows[r]}, column 'time': step "
+                                     f"{step[r - 1]:.6g} s differs from the period {period} s")
+
+
+def _log_arrays(log, name: str):
+    """(times (T,), data (T, size)) of a VectorLog (or anything with ``sample_times()`` and
+    ``data()``)."""
+    try:
+        times = np.asarray(log.sample_times(), dtype=float)
+        data = np.asarray(log.data(), dtype=float)
+    except AttributeError:
+        raise DemonstrationError(f"{name}: expected a Drake VectorLog (from LogVectorOutput), "
+                                 f"got {type(log).__name__}") from None
+    if data.ndim != 2 or data.shape[1] != len(times):
+        raise DemonstrationError(f"{name}: data has shape {data.shape}, expected (size, "
+                                 f"{len(times)} samples)")
+    if len(times) < 2:
+        raise DemonstrationError(f"{name}: {len(times)} samples; a log needs at least two")
+    if np.any(np.diff(times) < 0):
+        r = _first_bad_row(np.diff(times) < 0) + 1
+        raise DemonstrationError(f"{name}: sample times go back at sample {r} "
+                                 f"({times[r - 1]} s -> {times[r]} s)")
+    bad = ~np.isfinite(data.T)
+    if bad.any():
+        r, c = np.argwhere(bad)[0]
+        raise DemonstrationError(f"{name}: NaN or inf at sample {r} (t = {times[r]} s), "
+                                 f"entry {c}")
+    return times, data.T
+
+
+def from_drake_logs(state_log, action_log, period: float, mode_log=None, start_time=None,
+                    episode: int = 0, metadata: dict | None = None) -> Demonstrations:
+    """One episode of demonstrations from Drake logs, resampled to the control period.
+
+    ``state_log`` logs the plant's state [q, v] (Drake order) and ``action_log`` the
+    controller's action (and ``mode_log``, optionally, its mode; evaluation only), as
+    ``LogVectorOutput`` records them: either at every simulator step or every ``period`` s.
+    Sample k pairs the state at t_k = start + k period (linearly interpolated between logged
+    samples when needed) with the action applied over [t_k, t_k+1). A sampled controller's
+    output logged at t_k is the value held over [t_k-1, t_k) (the log is taken before that
+    instant's update), so that action is the last value logged in (t_k, t_k+1], i.e. at
+    t_k+1 for a log every period: the pairing shifts the action log by one sample.
+
+    Args:
+        state_log, action_log, mode_log: ``VectorLog`` s (``sample_times()``, ``data()``).
+        period: the control period (s).
+        start_time: t_0 (s); default the first state sample.
+        episode: the episode index of every sample.
+    Raises:
+        DemonstrationError naming the log: sizes that do not fit (state 2n, action n), time
+        that goes back, NaN, or logs that cover fewer than two control periods.
+    """
+    if not period > 0:
+        raise DemonstrationError(f"period must be > 0 s, got {period}")
+    t_state, states = _log_arrays(state_log, "state_log")
+    t_action, actions = _log_arrays(action_log, "action_log")
+    n = actions.shape[1]
+    if states.shape[1] != 2 * n:
+        raise DemonstrationError(f"state_log has {states.shape[1]} entries per sample, "
+                                 f"action_log {n}: expected 2 x {n} [q, v] (log the plant's "
+                                 "state output port)")
+    t0 = t_state[0] if start_time is None else float(start_time)
+    end = min(t_state[-1], t_action[-1])
+    count = int(np.floor((end - t0) / period + _TIME_TOLERANCE))      # full intervals
+    if count < 2:
+        raise DemonstrationError(f"the logs cover {max(end - t0, 0.0):.6g} s from t = {t0} s, "
+                                 f"fewer than two control periods of {period} s")
+    grid = t0 + period * np.arange(count)
+    tol = _TIME_TOLERANCE * max(1.0, abs(end))
+    if grid[0] < t_state[0] - tol:
+        raise DemonstrationError(f"state_log starts at {t_state[0]} s, after start_time {t0} s")
+    # the state at t_k: the last value logged at t_k (exact), else interpolated
+    exact = np.searchsorted(t_state, grid + tol, side="right") - 1
+    hit = np.abs(t_state[exact] - grid) <= tol
+    interpolated = np.stack([np.interp(grid, t_state, states[:, i])
+                             for i in range(states.shape[1])], 1)
+    x = np.where(hit[:, None], states[exact], interpolated)
+
+    def held(times, values, name):
+        last = np.searchsorted(times, grid + period + tol, side="right") - 1
+        covered = times[last] > grid + tol
+        if not covered.all():
+            k = _first_bad_row(~covered)
+            raise DemonstrationError(f"{name}: no sample in ({grid[k]:.6g}, "
+                                     f"{grid[k] + period:.6g}] s; log it at least every "
+                                     f"period ({period} s)")
+        return values[last]
+
+    u = held(t_action, actions, "action_log")
+    modes = None
+    if mode_log is not None:
+        t_mode, mode_values = _log_arrays(mode_log, "mode_log")
+        modes = np.round(held(t_mode, mode_values, "mode_log")[:, 0]).astype(np.int64)
+    return Demonstrations(x, u, grid - t0, np.full(count, int(episode)), modes,
+                          metadata=dict(metadata or {}, period=period, format="drake-logs"))

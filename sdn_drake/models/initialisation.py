@@ -59,7 +59,8 @@ def initial_mode_parameters(family: PidLawFamily, states, actions, num_modes: in
     if strategy == "local_fit":
         local = local_law_fit(family, states, actions, k, settings, generator)
     elif strategy == "implied_goals":
-        goals = kmeans(implied_references(family, states, actions), k, generator)
+        goals = goal_clusters(family, implied_references(family, states, actions), k,
+                              generator)
     columns = []
     for name in family.learned:
         if name == "reference":
@@ -89,6 +90,24 @@ def implied_references(family: PidLawFamily, states, actions):
     if torch.any(kp == 0):
         raise ValueError("implied references need non-zero proportional gains")
     return states[:, :n] - (actions - kd * states[:, n:]) / kp
+
+
+def goal_clusters(family: PidLawFamily, goals: torch.Tensor, k: int,
+                  generator: torch.Generator) -> torch.Tensor:
+    """K cluster centres of implied goals (N, n). On joints whose error wraps, goals are
+    points on the circle: clustered as (cos, sin) and returned as angles in [-pi, pi), so a
+    cluster across the +-pi seam stays one cluster."""
+    mask = torch.as_tensor(family.wrap_mask)
+    if not mask.any():
+        return kmeans(goals, k, generator)
+    embedded = torch.cat([torch.cos(goals[:, mask]), torch.sin(goals[:, mask]),
+                          goals[:, ~mask]], 1)
+    centres = kmeans(embedded, k, generator)
+    w = int(mask.sum())
+    result = torch.empty(k, goals.shape[1], dtype=goals.dtype)
+    result[:, mask] = torch.atan2(centres[:, w:2 * w], centres[:, :w])
+    result[:, ~mask] = centres[:, 2 * w:]
+    return result
 
 
 def kmeans(points: torch.Tensor, k: int, generator: torch.Generator, iterations: int = 20):

@@ -1,0 +1,222 @@
+"""Choosing the number of modes K from the data (torch only; no Drake).
+
+For K = 1, 2, ... up to ``max_modes`` SDNs are fitted (``restarts`` seeds each) on the
+demonstrations less some held-out *episodes*; each K is scored by the best restart (lowest
+training NLL: no labels) on the held-out episodes. The chosen K is
+
+- ``criterion="heldout"`` (default): the smallest K whose held-out NLL (nats per sample) is
+  within ``tolerance`` of the best K's: a mode must earn its keep on unseen episodes;
+- ``criterion="bic"``: the K of least BIC = 2 N NLL_train + p log N (p: the SDN's parameters).
+
+The search stops once K is ``patience`` past the K the criterion picks so far. After the
+final fit, modes that no demonstration uses (argmax share below ``min_usage``) are dropped by
+:func:`drop_unused_modes`, so the model's K is the number of modes the data use.
+"""
+
+import copy
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Callable, Iterable
+
+import numpy as np
+import torch
+
+from sdn_drake.demonstrations import DemonstrationError, Demonstrations
+from sdn_drake.laws import PidLawFamily
+from sdn_drake.models.networks import SwitchingDensityNetwork
+from sdn_drake.models.training import (SdnConfig, TrainingData, mean_negative_log_likelihood,
+                                       predict_modes, train_sdn)
+
+CRITERIA = ("heldout", "bic")
+
+
+@dataclass
+class ModeSelectionConfig:
+    """How ``modes: auto`` searches K (see the module docstring).
+
+    Attributes:
+        max_modes: the largest K tried.
+        restarts: seeds per K in the search.
+        epochs: training epochs of each search fit (0: the SdnConfig's).
+        holdout_fraction: share of the episodes held out to score each K (at least one).
+        criterion: "heldout" or "bic".
+        tolerance: nats per sample by which a larger K must beat a smaller one (held-out).
+        patience: further K tried after the best one before the search stops.
+        min_usage: a mode assigned (argmax) fewer than this share of the demonstrations is
+            unused and dropped.
+    """
+
+    max_modes: int = 6
+    restarts: int = 3
+    epochs: int = 0
+    holdout_fraction: float = 0.25
+    criterion: str = "heldout"
+    tolerance: float = 0.02
+    patience: int = 2
+    min_usage: float = 0.005
+
+    def __post_init__(self):
+        self.validate()
+
+    def validate(self):
+        for name in ("max_modes", "restarts", "patience"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"ModeSelectionConfig.{name} must be >= 1, got "
+                                 f"{getattr(self, name)}")
+        if self.epochs < 0:
+            raise ValueError("ModeSelectionConfig.epochs must be >= 0 (0: the sdn epochs)")
+        if not 0 < self.holdout_fraction < 1:
+            raise ValueError("ModeSelectionConfig.holdout_fraction must be in (0, 1)")
+        if self.criterion not in CRITERIA:
+            raise ValueError(f"ModeSelectionConfig.criterion must be one of {CRITERIA}, got "
+                             f"{self.criterion!r}")
+        if not (self.tolerance >= 0 and 0 <= self.min_usage < 1):
+            raise ValueError("ModeSelectionConfig.tolerance must be >= 0 and min_usage in "
+                             "[0, 1)")
+
+
+@dataclass
+class ModeCount:
+    """The score of one K: its best restart (by training NLL) and every restart's NLLs."""
+
+    num_modes: int
+    train_nll: float            # nats per sample, best restart
+    heldout_nll: float          # nats per sample on the held-out episodes, best restart
+    bic_per_sample: float       # BIC / N_train of the best restart
+    used_modes: int             # modes the best restart uses on all demonstrations
+    restart_train_nll: list[float] = field(default_factory=list)
+    restart_heldout_nll: list[float] = field(default_factory=list)
+    seconds: float = 0.0
+
+
+@dataclass
+class ModeSelection:
+    """The K-selection curve and the choice."""
+
+    chosen: int
+    criterion: str
+    tolerance: float
+    curve: list[ModeCount]
+    train_episodes: list[int]
+    heldout_episodes: list[int]
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def split_episodes(demos: Demonstrations, fraction: float, seed: int):
+    """(training, held-out) demonstrations, holding out whole episodes (a ``fraction`` of
+    them, at least one; drawn with ``seed``)."""
+    episodes = np.unique(demos.episode)
+    if len(episodes) < 2:
+        raise DemonstrationError("choosing K needs at least two episodes (whole episodes are "
+                                 "held out to score each K)")
+    count = min(len(episodes) - 1, max(1, round(fraction * len(episodes))))
+    held = np.sort(np.random.default_rng(seed).choice(episodes, count, replace=False))
+    mask = np.isin(demos.episode, held)
+    return demos.select(np.flatnonzero(~mask)), demos.select(np.flatnonzero(mask)), held
+
+
+def usage(model: SwitchingDensityNetwork, data: TrainingData) -> np.ndarray:
+    """(K,) share of samples assigned (argmax) to each mode."""
+    counts = torch.bincount(predict_modes(model, data), minlength=model.num_modes)
+    return (counts.double() / len(data)).numpy()
+
+
+def num_parameters(model: torch.nn.Module) -> int:
+    return int(sum(p.numel() for p in model.parameters() if p.requires_grad))
+
+
+def fit_and_score(train: Demonstrations, heldout: Demonstrations, everything: Demonstrations,
+                  family: PidLawFamily, encoder, config: SdnConfig, seed: int,
+                  min_usage: float) -> dict:
+    """One search fit (a worker job): trains on ``train``, scores on ``heldout``; returns
+    plain numbers (no model)."""
+    t0 = time.perf_counter()
+    model, history = train_sdn(train, family, encoder, config, seed)
+    heldout_nll = mean_negative_log_likelihood(model, TrainingData(heldout, family, encoder))
+    shares = usage(model, TrainingData(everything, family, encoder))
+    bic = 2 * len(train) * history["final_nll"] + num_parameters(model) * math.log(len(train))
+    return {"num_modes": config.num_modes, "seed": seed, "train_nll": history["final_nll"],
+            "heldout_nll": heldout_nll, "bic_per_sample": bic / len(train),
+            "used_modes": int(np.sum(shares >= min_usage)),
+            "seconds": time.perf_counter() - t0}
+
+
+def choose_num_modes(curve: list[ModeCount], criterion: str, tolerance: float) -> int:
+    """The K the criterion picks from a curve (see the module docstring)."""
+    if criterion == "bic":
+        return min(curve, key=lambda c: c.bic_per_sample).num_modes
+    best = min(c.heldout_nll for c in curve)
+    return min(c.num_modes for c in curve if c.heldout_nll <= best + tolerance)
+
+
+def _serial(function: Callable, jobs: Iterable[tuple]):
+    for job in jobs:
+        yield function(*job)
+
+
+def select_num_modes(demos: Demonstrations, family: PidLawFamily, encoder, config: SdnConfig,
+                     selection: ModeSelectionConfig, seed: int = 0,
+                     map_jobs: Callable = _serial, on_count: Callable | None = None
+                     ) -> ModeSelection:
+    """Fits K = 1, 2, ... (``selection.restarts`` seeds each, seeds ``seed``, ``seed + 1``,
+    ...) and returns the curve and the chosen K.
+
+    ``map_jobs(function, jobs)`` yields ``function(*job)`` in order (default: serially; the
+    pipeline passes its worker pool). ``on_count(ModeCount)`` is called after each K.
+    """
+    train, heldout, held = split_episodes(demos, selection.holdout_fraction, seed)
+    epochs = selection.epochs or config.epochs
+    curve: list[ModeCount] = []
+    for k in range(1, selection.max_modes + 1):
+        settings = copy.deepcopy(config)
+        settings.num_modes, settings.epochs = k, epochs
+        settings.init_candidates = max(settings.init_candidates, k)
+        settings.mode_prior = None
+        jobs = [(train, heldout, demos, family, encoder, settings, seed + r,
+                 selection.min_usage) for r in range(selection.restarts)]
+        results = list(map_jobs(fit_and_score, jobs))
+        best = min(results, key=lambda r: r["train_nll"])
+        count = ModeCount(k, best["train_nll"], best["heldout_nll"], best["bic_per_sample"],
+                          best["used_modes"], [r["train_nll"] for r in results],
+                          [r["heldout_nll"] for r in results],
+                          float(sum(r["seconds"] for r in results)))
+        curve.append(count)
+        if on_count is not None:
+            on_count(count)
+        if k - choose_num_modes(curve, selection.criterion, selection.tolerance) \
+                >= selection.patience:
+            break
+    chosen = choose_num_modes(curve, selection.criterion, selection.tolerance)
+    train_episodes = np.setdiff1d(np.unique(demos.episode), held)
+    return ModeSelection(chosen, selection.criterion, selection.tolerance, curve,
+                         [int(e) for e in train_episodes], [int(e) for e in held])
+
+
+def drop_unused_modes(model: SwitchingDensityNetwork, data: TrainingData, min_usage: float):
+    """A copy of ``model`` without the modes that fewer than ``min_usage`` of the samples use
+    (argmax), and the kept modes' old indices. The switch's output layer keeps the kept modes'
+    rows, so the argmax among them is unchanged wherever a kept mode won before."""
+    shares = usage(model, data)
+    kept = [k for k in range(model.num_modes) if shares[k] >= min_usage]
+    if not kept:
+        kept = [int(np.argmax(shares))]
+    if len(kept) == model.num_modes:
+        return model, kept
+    pruned = SwitchingDensityNetwork(model.encoder.spec, model.family, len(kept),
+                                     model.switch.hard)
+    state = model.state_dict()
+    last = [name for name in state if name.startswith("encoder.net.")][-2:]   # weight, bias
+    index = torch.as_tensor(kept)
+    new_state = {}
+    for name, value in state.items():
+        if name in last:
+            new_state[name] = value[index].clone()
+        elif name == "mode_parameters.weight":
+            new_state[name] = value[:, index].clone()
+        else:
+            new_state[name] = value.clone()
+    pruned.load_state_dict(new_state)
+    return pruned.eval(), kept
