@@ -15,9 +15,11 @@ from sdn_drake import __version__
 from sdn_drake.checkpoint import CheckpointError
 from sdn_drake.config import ConfigError, dump_config, load_config
 from sdn_drake.demonstrations import DemonstrationError
+from sdn_drake.diagrams.plant import PlantModelError
 from sdn_drake.files import OutputFolderError
 
-USER_ERRORS = (CheckpointError, ConfigError, DemonstrationError, OutputFolderError)
+USER_ERRORS = (CheckpointError, ConfigError, DemonstrationError, OutputFolderError,
+               PlantModelError)
 
 
 class Interrupted(BaseException):
@@ -89,6 +91,34 @@ def build_parser() -> argparse.ArgumentParser:
                    help="parallel worker processes (default: min(2, cores))")
     w.add_argument("--epochs", type=_positive_int, default=60, help="epochs per run")
     w.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    i = sub.add_parser("identify", help="identify a hybrid PID controller from your own "
+                       "demonstrations (.npz or .csv)")
+    i.add_argument("demos", type=Path, help="demonstrations: .npz (sdn-drake) or .csv (header "
+                   "q0.., v0.., u0.., episode, optional time and mode)")
+    i.add_argument("--family", type=Path, required=True,
+                   help="the PID law family as YAML (PidLawFamily fields)")
+    i.add_argument("--modes", default=None,
+                   help="number of modes, or 'auto' to choose it from the data (default auto)")
+    i.add_argument("--plant", default=None,
+                   help="model file (.sdf/.urdf, or package:// URL) of the fully actuated "
+                   "plant: analyse every mode on it")
+    i.add_argument("--period", type=float, default=None,
+                   help="control period (s) for a CSV without a time column")
+    i.add_argument("--out", type=Path, help="output folder: new, or one sdn-drake wrote "
+                   "(replaced atomically)")
+    i.add_argument("--config", type=Path, help="settings as YAML (see --print-config)")
+    i.add_argument("--print-config", action="store_true",
+                   help="print the settings as YAML and exit")
+    i.add_argument("--seed", type=_seed, default=None, help="base seed (default 0)")
+    i.add_argument("--restarts", type=_positive_int, default=None,
+                   help="final fits, the one of lowest NLL kept (default 5)")
+    i.add_argument("--workers", type=_positive_int, default=None,
+                   help="parallel worker processes (default: min(2, cores))")
+    i.add_argument("--quick", action="store_true",
+                   help="small settings for CI and tests (a smoke test, not an identification)")
+    i.add_argument("--force", action="store_true",
+                   help="replace --out even if it is a non-empty folder sdn-drake did not create")
+    i.add_argument("--no-progress", action="store_true", help="hide progress bars")
     a = sub.add_parser("analyse", help="per-mode stability analysis of a pendulum SDN checkpoint")
     a.add_argument("checkpoint", type=Path, help="an SDN checkpoint (.npz) of the pendulum family")
     a.add_argument("--out", type=Path, required=True,
@@ -111,6 +141,35 @@ def _pipeline_config(config_class, args):
             setattr(config, name, getattr(args, option))
     config.validate()
     return config
+
+
+def _identify(args):
+    from sdn_drake.demonstrations import read_demonstrations
+    from sdn_drake.laws import PidLawFamily
+    from sdn_drake.tasks.identify import IdentifyConfig, run_identify
+
+    config = load_config(IdentifyConfig, args.config) if args.config else (
+        IdentifyConfig.quick() if args.quick else IdentifyConfig())
+    for option, name in (("seed", "seed"), ("restarts", "restarts"), ("workers", "workers"),
+                         ("modes", "modes")):
+        if getattr(args, option) is not None:
+            setattr(config, name, getattr(args, option))
+    try:
+        config.validate()
+    except ValueError as err:
+        raise ConfigError(f"--modes/--config: {err}") from err
+    if args.print_config:
+        print(dump_config(config), end="")
+        return
+    if args.out is None:
+        raise OutputFolderError("--out is required (the output folder)")
+    family = load_config(PidLawFamily, args.family)
+    demos = read_demonstrations(args.demos, args.period)
+    inputs = [args.demos, args.family] + ([args.plant] if args.plant and Path(
+        args.plant).exists() else [])
+    result = run_identify(demos, family, args.out, config, plant=args.plant,
+                          progress=not args.no_progress, force=args.force, inputs=inputs)
+    print(f"{result.num_modes} modes; report: {args.out / 'report.md'}")
 
 
 def _configure_logging(verbosity: int):
@@ -141,6 +200,8 @@ def _run(args) -> int:
             print("goal RMSE (deg): " + ", ".join(f"{k} {v:.3f}"
                                                  for k, v in result.rmse_deg.items()))
         print(f"report: {args.out / 'report.md'}")
+    elif args.command == "identify":
+        _identify(args)
     elif args.command == "sweep":
         from sdn_drake.tasks.sweep import run_inspection_sweep
 

@@ -13,6 +13,7 @@ from pydrake.systems.primitives import AffineSystem, Saturation
 
 from sdn_drake.diagrams.assets import load_arm
 from sdn_drake.diagrams.pendulum import set_pendulum_parameters
+from sdn_drake.diagrams.plant import add_model, check_fully_actuated, connect_actuation
 from sdn_drake.laws import PidLawFamily
 from sdn_drake.pendulum import PendulumSpec
 
@@ -77,4 +78,35 @@ def arm_goal_loop(family: PidLawFamily, goal):
     builder.Connect(law.get_output_port(), inverse_dynamics.get_input_port_desired_acceleration())
     builder.Connect(inverse_dynamics.get_output_port_generalized_force(),
                     plant.get_applied_generalized_force_input_port())
+    return builder.Build()
+
+
+def plant_mode_loop(model, family: PidLawFamily, parameters: dict):
+    """Diagram: the MultibodyPlant of ``model`` (named "plant") <- [InverseDynamics, for an
+    acceleration-level family] <- Saturation (joints with a limit) <- AffineSystem
+    u = kp (q - reference) + kd v, one mode's law held fixed (all parameters as from
+    ``family.unpack``). The error is not wrapped (the analysis stays within pi of the
+    reference); integral terms are not supported here."""
+    if family.has_integral:
+        raise ValueError("plant_mode_loop: laws with an integral term are not supported")
+    builder = DiagramBuilder()
+    plant = builder.AddSystem(MultibodyPlant(0.0))
+    plant.set_name("plant")
+    add_model(plant, model)
+    plant.Finalize()
+    check_fully_actuated(plant, model, family)
+    kp, kd = np.asarray(parameters["kp"], float), np.asarray(parameters["kd"], float)
+    reference = np.asarray(parameters["reference"], float)
+    law = builder.AddSystem(_state_feedback(np.hstack([np.diag(kp), np.diag(kd)]),
+                                            -kp * reference))
+    law.set_name("pid_law")
+    builder.Connect(plant.get_state_output_port(), law.get_input_port())
+    output = law.get_output_port()
+    limits = family.limit_vector
+    if limits is not None:
+        big = np.where(np.isfinite(limits), limits, 1e12)
+        saturation = builder.AddSystem(Saturation(-big, big))
+        builder.Connect(output, saturation.get_input_port())
+        output = saturation.get_output_port()
+    connect_actuation(builder, plant, family, output)
     return builder.Build()

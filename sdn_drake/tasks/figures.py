@@ -221,3 +221,115 @@ def sweep_kde_figure(path, groups: dict[str, list[dict]], kde_grid, log_kde):
     axes[0].set_ylabel("density (log scale)")
     axes[0].legend(fontsize=7)
     _save(fig, path)
+
+
+# ------------------------------------------------------------------------------ identify
+def _mode_colours(num_modes: int):
+    from matplotlib import colormaps
+    return colormaps["tab10"].resampled(max(num_modes, 1))
+
+
+def mode_count_figure(path, curve: list[dict], chosen: int, criterion: str):
+    """The K-selection curve: held-out and training NLL per sample (nats), BIC per sample."""
+    fig = Figure(figsize=(10, 3.6), constrained_layout=True)
+    axes = fig.subplots(1, 2)
+    ks = [c["num_modes"] for c in curve]
+    axes[0].plot(ks, [c["heldout_nll"] for c in curve], "o-", label="held-out episodes")
+    axes[0].plot(ks, [c["train_nll"] for c in curve], "s--", label="training episodes")
+    axes[1].plot(ks, [c["bic_per_sample"] for c in curve], "o-", color="k")
+    for ax, title in zip(axes, ("NLL per sample (nats), best restart", "BIC / N")):
+        ax.axvline(chosen, color="tab:red", lw=1, label=f"chosen K = {chosen} ({criterion})")
+        ax.set_xlabel("number of modes K")
+        ax.set_title(title)
+        ax.set_xticks(ks)
+    axes[0].legend(fontsize=8)
+    _save(fig, path)
+
+
+def phase_plane_modes_figure(path, policy, states, limits=None, resolution: int = 161):
+    """One joint: the SDN's mode over the (q, v) plane (as the pendulum's Figure 1), with the
+    demonstrations' states on top, and the law's action (family units)."""
+    q_low, q_high = (limits or (states[:, 0].min(), states[:, 0].max()))
+    v_low, v_high = states[:, 1].min(), states[:, 1].max()
+    q, v = np.meshgrid(np.linspace(q_low, q_high, resolution),
+                       np.linspace(v_low, v_high, resolution))
+    grid = np.c_[q.ravel(), v.ravel()]
+    k = policy.num_modes
+    cmap = _mode_colours(k)
+    fig = Figure(figsize=(11, 4), constrained_layout=True)
+    axes = fig.subplots(1, 2)
+    axes[0].pcolormesh(q, v, policy.mode(grid).reshape(q.shape), cmap=cmap, vmin=-0.5,
+                       vmax=k - 0.5, shading="auto")
+    axes[0].scatter(states[::7, 0], states[::7, 1], s=1, c="k", alpha=0.3)
+    image = axes[1].pcolormesh(q, v, policy.action(grid)[:, 0].reshape(q.shape), cmap="coolwarm",
+                               shading="auto")
+    fig.colorbar(image, ax=axes[1], label="action")
+    axes[0].set_title("identified mode (demonstrations as dots)")
+    axes[1].set_title("identified controller's action")
+    for ax in axes:
+        ax.set_xlabel("q (rad)")
+        ax.set_ylabel("v (rad/s)")
+    handles = [Rectangle((0, 0), 1, 1, color=cmap(i)) for i in range(k)]
+    axes[0].legend(handles, [f"mode {i}" for i in range(k)], fontsize=7, loc="upper right")
+    _save(fig, path)
+
+
+def mode_sequence_figure(path, policy, demos, episodes: int = 4):
+    """Several joints: the identified mode over time in a few episodes (as the paper's
+    Figure 5), with the demonstrator's modes below when known, and the joint positions."""
+    chosen = np.unique(demos.episode)[:episodes]
+    fig = Figure(figsize=(12, 2.2 * len(chosen)), constrained_layout=True)
+    axes = np.atleast_1d(fig.subplots(len(chosen), 1, squeeze=False)[:, 0])
+    k = policy.num_modes
+    cmap = _mode_colours(k)
+    n = demos.num_joints
+    for ax, e in zip(axes, chosen):
+        rows = demos.episode == e
+        t, x = demos.time[rows], demos.states[rows]
+        for j in range(n):
+            ax.plot(t, x[:, j], lw=1, label=f"q{j}")
+        modes = policy.mode(x)
+        low, high = ax.get_ylim()
+        ax.scatter(t, np.full(len(t), high), c=modes, cmap=cmap, vmin=-0.5, vmax=k - 0.5,
+                   marker="s", s=12)
+        if demos.teacher_mode is not None:
+            ax.scatter(t, np.full(len(t), low), c=demos.teacher_mode[rows], cmap="Greys",
+                       marker="s", s=12)
+        ax.set_title(f"episode {e}: identified mode (top strip)"
+                     + (", demonstrator's mode (bottom strip, grey)"
+                        if demos.teacher_mode is not None else ""), fontsize=9)
+        ax.set_ylabel("q (rad or m)")
+    axes[0].legend(fontsize=7, ncol=n)
+    axes[-1].set_xlabel("time in episode (s)")
+    _save(fig, path)
+
+
+def mode_projections_figure(path, policy, states):
+    """Several joints: the demonstrations' states projected on pairs of coordinates
+    (positions, and each joint's (q, v)), coloured by identified mode."""
+    n = states.shape[1] // 2
+    pairs = [(i, j) for i in range(n) for j in range(i + 1, n)][:3]
+    pairs += [(j, n + j) for j in range(n)][:3]
+    names = [f"q{j}" for j in range(n)] + [f"v{j}" for j in range(n)]
+    k = policy.num_modes
+    modes = policy.mode(states)
+    fig = Figure(figsize=(4 * len(pairs), 3.6), constrained_layout=True)
+    axes = np.atleast_1d(fig.subplots(1, len(pairs), squeeze=False)[0])
+    for ax, (a, b) in zip(axes, pairs):
+        ax.scatter(states[:, a], states[:, b], c=modes, cmap=_mode_colours(k), vmin=-0.5,
+                   vmax=k - 0.5, s=2)
+        ax.set_xlabel(names[a])
+        ax.set_ylabel(names[b])
+    axes[0].set_title("states coloured by identified mode", fontsize=9)
+    _save(fig, path)
+
+
+def mode_usage_bar_figure(path, shares):
+    """Share of the demonstrations assigned to each identified mode."""
+    fig = Figure(figsize=(5, 3), constrained_layout=True)
+    ax = fig.subplots()
+    ax.bar(np.arange(len(shares)), shares, color=[_mode_colours(len(shares))(i)
+                                                 for i in range(len(shares))])
+    ax.set_xlabel("identified mode")
+    ax.set_ylabel("share of demonstrations")
+    _save(fig, path)

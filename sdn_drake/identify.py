@@ -1,0 +1,54 @@
+"""``sdn_drake.identify``: identify a hybrid PID controller from your own demonstrations.
+
+::
+
+    import sdn_drake
+    from sdn_drake.config import load_config
+    from sdn_drake.laws import PidLawFamily
+
+    demos = sdn_drake.read_demonstrations("log.csv")           # or .npz, from_drake_logs(...)
+    family = load_config(PidLawFamily, "family.yaml")
+    result = sdn_drake.identify(demos, family, modes="auto", out="identified",
+                                plant="my_robot.urdf")
+    result.num_modes, result.laws, result.policy.act(state)
+
+The command line is ``sdn-drake identify DEMOS --family FAMILY.yaml [--modes K|auto]
+[--plant MODEL] --out DIR``.
+"""
+
+import tempfile
+
+from sdn_drake.demonstrations import Demonstrations
+from sdn_drake.laws import PidLawFamily
+
+
+def identify(demos: Demonstrations, family: PidLawFamily, modes="auto", out=None, plant=None,
+             config=None, encoder=None, progress: bool = False, force: bool = False):
+    """Identifies the hybrid controller behind ``demos`` and writes it to ``out``.
+
+    Args:
+        demos: the demonstrations.
+        family: the PID law family every mode shares (e.g. ``load_config(PidLawFamily,
+            "family.yaml")``).
+        modes: "auto" (choose K from the data) or a number of modes.
+        out: the output folder (new, or one sdn-drake wrote); None: a new temporary folder.
+        plant: a model file of the fully actuated plant (SDF/URDF path or ``package://``
+            URL); every mode is then analysed on it.
+        config: an :class:`~sdn_drake.tasks.identify.IdentifyConfig` (``modes`` overrides
+            its ``modes``).
+        encoder: what the switch reads (default a state MLP; an ``ImageEncoderSpec`` for
+            camera images).
+    Returns:
+        an :class:`~sdn_drake.tasks.identify.IdentifyResult` (laws, K curve, restarts,
+        stability, and the chosen controller as ``policy``).
+    """
+    # Imported here: the pipeline needs torch, and ``import sdn_drake`` must stay light.
+    from sdn_drake.tasks.identify import IdentifyConfig, run_identify
+
+    config = IdentifyConfig() if config is None else config
+    config.modes = str(modes)
+    config.validate()
+    if out is None:
+        out = tempfile.mkdtemp(prefix="sdn-drake-identify-")
+    return run_identify(demos, family, out, config, plant=plant, encoder=encoder,
+                        progress=progress, force=force)
