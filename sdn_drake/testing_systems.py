@@ -27,6 +27,7 @@ import numpy as np
 
 from sdn_drake.demonstrations import Demonstrations
 from sdn_drake.diagrams.plant import build_plant_loop, record_episodes
+from sdn_drake.evaluation import best_mode_matching
 from sdn_drake.laws import PidLawFamily, wrap_angle
 from sdn_drake.systems.switched_teacher import SwitchedLawTeacher
 
@@ -168,3 +169,47 @@ def rotor_tour() -> HybridSystem:
 
 SYSTEMS = {f.__name__: f for f in (pendulum_gains, arm_gains, arm_tour, rotor_tour)}
 """Every test system's constructor by name."""
+
+
+# --------------------------------------------------------------------------- scoring
+def law_errors(system: HybridSystem, policy, predicted_modes, true_modes) -> dict:
+    """The identified laws against the true ones under the best mode matching (evaluation
+    only): the largest relative error of a learned gain (each joint, each matched mode), the
+    largest reference error (deg on revolute joints), and the matching."""
+    matching = best_mode_matching(predicted_modes, true_modes, policy.num_modes,
+                                  system.num_modes)
+    gain_error, reference_error = 0.0, 0.0
+    for learned, true in matching.items():
+        p, t = policy.parameters(learned), system.family.unpack(system.laws[true])
+        for name in ("kp", "kd", "ki"):
+            if name in system.family.learned:
+                relative = np.abs(p[name] - t[name]) / np.maximum(np.abs(t[name]), 1e-12)
+                gain_error = max(gain_error, float(relative.max()))
+        if "reference" in system.family.learned:
+            error = p["reference"] - t["reference"]
+            error = np.where(system.family.wrap_mask, wrap_angle(error), error)
+            reference_error = max(reference_error, float(np.degrees(np.abs(error)).max()))
+    return {"gain_rel_error": gain_error if any(n in system.family.learned
+                                                for n in ("kp", "kd", "ki")) else None,
+            "reference_error_deg": reference_error if "reference" in system.family.learned
+            else None, "matching": {str(k): int(v) for k, v in matching.items()}}
+
+
+def closed_loop_error(system: HybridSystem, controller, initial_states,
+                      steps: int | None = None) -> dict:
+    """Runs the noise-free demonstrator and ``controller`` (e.g. an SdnController) on the
+    plant from the same initial states and compares the joint positions: RMS over each
+    episode (deg; wrapped joints compared on the circle), and the share of samples where
+    the controller's mode maps to the demonstrator's (not needed to match: reported)."""
+    steps = system.episode_steps if steps is None else steps
+    teacher = record_episodes(build_plant_loop(system.model, system.teacher(noise=False),
+                                               system.family), initial_states, steps)
+    learned = record_episodes(build_plant_loop(system.model, controller, system.family),
+                              initial_states, steps)
+    n = system.family.num_joints
+    difference = learned.states[:, :n] - teacher.states[:, :n]
+    difference = np.where(system.family.wrap_mask, wrap_angle(difference), difference)
+    rms = np.array([np.sqrt(np.mean(np.degrees(difference[teacher.episode == e]) ** 2))
+                    for e in np.unique(teacher.episode)])
+    return {"episodes": len(rms), "steps": steps, "rms_deg_median": float(np.median(rms)),
+            "rms_deg_max": float(rms.max()), "rms_deg_per_episode": rms.tolist()}

@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from sdn_drake.analysis.plant_modes import analyse_plant_modes
 from sdn_drake.config import config_to_dict
@@ -145,7 +146,12 @@ def _fit_job(demos: Demonstrations, family: PidLawFamily, encoder, config: SdnCo
 
 # --------------------------------------------------------------------------- stages
 def _jobs_mapper(workers: int, label: str | None):
+    """``map_jobs(function, jobs)``: in ``workers`` worker processes, or in this process for
+    one worker (no start-up cost: small problems and tests)."""
     def map_jobs(function, jobs):
+        if workers == 1:
+            return (function(*job) for job in tqdm(list(jobs), desc=label,
+                                                   disable=label is None, unit="fit"))
         return run_jobs(function, jobs, workers, label, unit="fit")
     return map_jobs
 
@@ -176,8 +182,7 @@ def fit_stage(demos, family, encoder, config: IdentifyConfig, num_modes: int,
              str(checkpoints / f"sdn_seed{config.seed + r}.npz"))
             for r in range(config.restarts)]
     rows = []
-    for fit in run_jobs(_fit_job, jobs, config.workers, "fits" if progress else None,
-                        unit="fit"):
+    for fit in _jobs_mapper(config.workers, "fits" if progress else None)(_fit_job, jobs):
         agreement = None
         if demos.teacher_mode is not None:
             policy = Policy(checkpoints / f"sdn_seed{fit['seed']}.npz")

@@ -1,0 +1,157 @@
+"""Identify your own controller: K selection, dropping unused modes, the pipeline and its CLI."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+import sdn_drake
+from sdn_drake import testing_systems
+from sdn_drake.cli import main
+from sdn_drake.config import dump_config
+from sdn_drake.models.selection import (ModeCount, ModeSelectionConfig, choose_num_modes,
+                                        drop_unused_modes, split_episodes)
+from sdn_drake.models.training import SdnConfig, TrainingData, train_sdn
+from sdn_drake.systems import SdnController
+from sdn_drake.tasks.identify import IdentifyConfig
+
+
+def _count(k, heldout, bic=0.0):
+    return ModeCount(k, heldout, heldout, bic, k)
+
+
+def test_criteria_pick_the_smallest_k_that_is_within_tolerance_or_least_bic():
+    curve = [_count(1, 5.0, 9.0), _count(2, 1.0, 3.0), _count(3, 0.995, 2.0),
+             _count(4, 0.99, 2.5)]
+    assert choose_num_modes(curve, "heldout", 0.02) == 2
+    assert choose_num_modes(curve, "heldout", 0.0) == 4
+    assert choose_num_modes(curve, "bic", 0.02) == 3
+
+
+def test_split_holds_out_whole_episodes():
+    demos = testing_systems.demonstrations(testing_systems.rotor_tour(), 500, seed=1)
+    train, held, episodes = split_episodes(demos, 0.25, seed=0)
+    assert len(train) + len(held) == len(demos) and len(episodes) == 2
+    assert not set(np.unique(train.episode)) & set(np.unique(held.episode))
+
+
+def test_dropping_an_unused_mode_keeps_every_decision():
+    system = testing_systems.rotor_tour()
+    demos = testing_systems.demonstrations(system, 400, seed=2)
+    model, _ = train_sdn(demos, system.family, None, SdnConfig(num_modes=3, epochs=2), 0)
+    data = TrainingData(demos, system.family, model.encoder.spec)
+    with torch.no_grad():       # make mode 1 lose everywhere
+        model.encoder.net[-1].bias[1] -= 1e6
+    pruned, kept = drop_unused_modes(model, data, 0.005)
+    assert 1 not in kept and pruned.num_modes == len(kept) < 3
+    states = torch.as_tensor(demos.states)
+    before = model.logits(states).argmax(-1)
+    after = torch.as_tensor(kept)[pruned.logits(states).argmax(-1)]
+    assert torch.equal(before, after)
+    torch.testing.assert_close(pruned.mode_table(), model.mode_table()[kept])
+
+
+def _search(max_modes=5):
+    return ModeSelectionConfig(max_modes=max_modes, restarts=1, epochs=40, patience=1)
+
+
+@pytest.mark.slow
+def test_auto_finds_five_goals_of_a_tour_that_hands_over_before_arriving(tmp_path):
+    """rotor_tour: every goal lies in the next sector. K = 5 is chosen from K = 1..6,
+    the goals come out within 1 degree, and the learned controller reproduces the
+    demonstrator's trajectories on the plant."""
+    system = testing_systems.rotor_tour()
+    demos = testing_systems.demonstrations(system, 2500, seed=0)
+    config = IdentifyConfig(restarts=1, workers=1, sdn=SdnConfig(epochs=60),
+                            selection=_search(6))
+    result = sdn_drake.identify(demos, system.family, modes="auto", out=tmp_path / "out",
+                                plant=system.model, config=config)
+    assert result.num_modes == 5
+    assert [c["num_modes"] for c in result.selection["curve"]] == [1, 2, 3, 4, 5, 6]
+    assert result.mode_agreement >= 0.95
+    errors = testing_systems.law_errors(system, result.policy, result.policy.mode(demos.states),
+                                        demos.teacher_mode)
+    assert errors["reference_error_deg"] < 1.0
+    closed = testing_systems.closed_loop_error(system, SdnController(result.policy),
+                                               system.initial_states(3, seed=99), 40)
+    assert closed["rms_deg_max"] < 2.0
+    stability = json.loads((tmp_path / "out" / "stability.json").read_text())
+    assert len(stability["modes"]) == 5
+    for mode in stability["modes"]:       # inverse dynamics: settles on the goal, stable,
+        assert mode["verdict"] == "asymptotically stable"     # in the next sector
+        assert np.abs(mode["offset_from_reference"]).max() < 1e-6
+        assert mode["mode_active_at_equilibrium"] is False
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "## Number of modes: 5" in report and "mode_regions.png" in report
+
+
+@pytest.mark.slow
+def test_cli_identifies_from_csv_with_a_family_file(tmp_path):
+    """sdn-drake identify on a CSV of the two-joint arm with a per-joint limit, K given.
+    (Two restarts chosen by likelihood: at this size single restarts with seeds 0 and 2 leave
+    one joint of the far mode unfitted, with an inflated noise, and a higher NLL.)"""
+    system = testing_systems.arm_gains()
+    demos = testing_systems.demonstrations(system, 4000, seed=0)
+    names = ["q0", "q1", "v0", "v1", "u0", "u1", "episode", "time", "mode"]
+    table = np.c_[demos.states, demos.actions, demos.episode, demos.time, demos.teacher_mode]
+    csv = tmp_path / "log.csv"
+    np.savetxt(csv, table, delimiter=",", header=",".join(names), comments="", fmt="%.10g")
+    family = tmp_path / "family.yaml"
+    family.write_text(dump_config(system.family))
+    assert "action_limits: [6.0, null]" in family.read_text()
+    settings = tmp_path / "settings.yaml"
+    settings.write_text(dump_config(IdentifyConfig(sdn=SdnConfig(epochs=100))))
+    out = tmp_path / "out"
+    code = main(["identify", str(csv), "--family", str(family), "--modes", "2", "--plant",
+                 system.model, "--out", str(out), "--config", str(settings), "--restarts",
+                 "2", "--workers", "1", "--no-progress"])
+    assert code == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["num_modes"] == 2 and metrics["selection"] is None
+    assert metrics["mode_agreement"] >= 0.95
+    assert {"sdn.npz", "report.md", "stability.json", "mode_sequence.png",
+            "mode_projections.png"} <= {p.name for p in out.iterdir()}
+    policy = sdn_drake.load(out / "sdn.npz")
+    errors = testing_systems.law_errors(system, policy, policy.mode(demos.states),
+                                        demos.teacher_mode)
+    assert errors["gain_rel_error"] < 0.05
+
+
+def test_cli_errors_are_one_line_with_exit_2(tmp_path, capsys):
+    family = tmp_path / "family.yaml"
+    family.write_text("num_joints: 1\nlearned: [kp, kd]\naction_limits: [0.0]\n")
+    csv = tmp_path / "log.csv"
+    csv.write_text("q0,v0,u0,episode\n0,0,1,0\n1,0,1,0\n")
+    cases = [(["--family", str(family)], "action_limits[0] must be > 0"),
+             (["--family", str(tmp_path / "none.yaml")], "cannot read the config file"),
+             (["--family", str(family), "--modes", "many"], "modes must be 'auto'")]
+    for extra, message in cases:
+        code = main(["identify", str(csv), "--out", str(tmp_path / "o"), *extra])
+        err = capsys.readouterr().err
+        assert code == 2 and message in err and err.count("\n") == 1, err
+    family.write_text("num_joints: 1\nlearned: [kp, kd]\n")
+    code = main(["identify", str(csv), "--family", str(family), "--out", str(tmp_path / "o"),
+                 "--plant", str(tmp_path / "robot.urdf")])
+    assert code == 2
+    assert "no 'time' column" in capsys.readouterr().err
+    code = main(["identify", str(csv), "--family", str(family), "--out", str(tmp_path / "o"),
+                 "--plant", "package://drake/examples/acrobot/Acrobot.urdf", "--period",
+                 "0.05", "--modes", "1", "--quick", "--workers", "1", "--no-progress"])
+    assert code == 2
+    assert "a PID law family needs a fully actuated plant" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def test_family_yaml_names_what_each_mode_learns(tmp_path):
+    path = tmp_path / "family.yaml"
+    path.write_text("num_joints: 2\nlearned: [reference]\nfixed: {kp: [-4, -4], kd: [-3, -3]}\n"
+                    "wrap_joints: [true, false]\naction_limits: [2.0, null]\ndt: 0.02\n"
+                    "actuation: acceleration\n")
+    from sdn_drake.config import load_config
+    from sdn_drake.laws import PidLawFamily
+    family = load_config(PidLawFamily, path)
+    assert family.learned == ["reference"] and family.actuation == "acceleration"
+    np.testing.assert_array_equal(family.limit_vector, [2.0, math.inf])
+    np.testing.assert_array_equal(family.wrap_mask, [True, False])
