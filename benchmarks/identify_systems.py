@@ -10,8 +10,10 @@ the noise-free demonstrator from the same 10 new initial states.
     .venv/bin/python benchmarks/identify_systems.py --out out/identify_bench [--systems ...]
     [--pendulum]
 
-``--pendulum`` adds the shipped pendulum teacher (K = 3). Writes ``results.json`` and
-``results.md`` into ``--out`` and prints the table.
+``--pendulum`` adds the shipped pendulum teacher (K = 3, its 10,000 pairs); ``--inspection``
+the inspection tour (K = 5) from camera images with the image encoder, with reduced settings
+(``--inspection-epochs``, one restart per K, two final restarts, one worker). Writes
+``results.json`` and ``results.md`` into ``--out`` and prints the table.
 """
 
 import argparse
@@ -19,15 +21,20 @@ import json
 import time
 from pathlib import Path
 
+
 from sdn_drake import testing_systems
+from sdn_drake.diagrams.inspection import DEFAULT_INSPECTION, inspection_goals
 from sdn_drake.diagrams.pendulum import record_demonstrations
 from sdn_drake.evaluation import best_mode_matching, gain_relative_errors
+from sdn_drake.features import ImageEncoderSpec
 from sdn_drake.models.selection import ModeSelectionConfig
 from sdn_drake.models.training import SdnConfig
 from sdn_drake.pendulum import GYM_PENDULUM
 from sdn_drake.systems import PendulumEnergyTeacher, SdnController
 from sdn_drake.systems.teacher import EnergyTeacherGains
 from sdn_drake.tasks.identify import IdentifyConfig, run_identify
+from sdn_drake.tasks.inspection import (goals_recovered, inspection_sdn_config,
+                                        per_frame_rmse_deg, record_tour)
 
 
 def config(args) -> IdentifyConfig:
@@ -82,6 +89,33 @@ def bench_pendulum(args, out: Path) -> dict:
             "seconds": time.perf_counter() - t0}
 
 
+def bench_inspection(args, out: Path) -> dict:
+    t0 = time.perf_counter()
+    spec = DEFAULT_INSPECTION
+    demos, _ = record_tour(spec, args.inspection_tours, {"seed": 0})
+    goals = inspection_goals(spec)
+    epochs = args.inspection_epochs
+    settings = IdentifyConfig(restarts=2, workers=1, sdn=inspection_sdn_config(epochs=epochs),
+                              selection=ModeSelectionConfig(max_modes=7, restarts=1,
+                                                            epochs=epochs))
+    result = run_identify(demos, spec.law_family(), out / "inspection", settings,
+                          encoder=ImageEncoderSpec(), progress=False, force=True)
+    table = result.policy.mode_table
+    cost = per_frame_rmse_deg(table[:, None], goals[None])
+    agreements = [r.mode_agreement for r in result.restarts]
+    return {"system": "inspection (images)", "joints": 8, "true_K": spec.num_goals,
+            "chosen_K": result.num_modes, "samples": len(demos),
+            "agreement_chosen": result.mode_agreement,
+            "restarts_at_95": int(sum(a >= 0.95 for a in agreements)),
+            "restarts": len(agreements), "agreements": agreements, "gain_rel_error": None,
+            "reference_error_deg": float(cost.min(1).max()),
+            "goals_recovered_2deg": goals_recovered(table, goals),
+            "settings": f"{args.inspection_tours} tours, {epochs} epochs, 1 restart per K, "
+                        "2 final restarts",
+            "closed_loop": None, "curve": result.selection["curve"],
+            "seconds": time.perf_counter() - t0}
+
+
 def table(rows: list[dict]) -> str:
     lines = ["| system | joints | true K | chosen K | agreement (chosen) | restarts >= 95 % | "
              "gain error | reference error (deg) | closed-loop RMS (deg, median / max) | s |",
@@ -102,6 +136,9 @@ def main():
     parser.add_argument("--out", type=Path, default=Path("out/identify_bench"))
     parser.add_argument("--systems", nargs="*", default=list(testing_systems.SYSTEMS))
     parser.add_argument("--pendulum", action="store_true")
+    parser.add_argument("--inspection", action="store_true")
+    parser.add_argument("--inspection-tours", type=int, default=10)
+    parser.add_argument("--inspection-epochs", type=int, default=20)
     parser.add_argument("--samples", type=int, default=10_000)
     parser.add_argument("--restarts", type=int, default=10)
     parser.add_argument("--epochs", type=int, default=150)
@@ -116,6 +153,9 @@ def main():
         print(table(rows[-1:]), flush=True)
     if args.pendulum:
         rows.append(bench_pendulum(args, args.out))
+        print(table(rows[-1:]), flush=True)
+    if args.inspection:
+        rows.append(bench_inspection(args, args.out))
         print(table(rows[-1:]), flush=True)
     (args.out / "results.json").write_text(json.dumps(rows, indent=2))
     (args.out / "results.md").write_text(table(rows))

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 import sdn_drake
-from sdn_drake import testing_systems
+from sdn_drake import Demonstrations, testing_systems
 from sdn_drake.cli import main
 from sdn_drake.config import dump_config
 from sdn_drake.models.selection import (ModeCount, ModeSelectionConfig, choose_num_modes,
@@ -35,6 +35,9 @@ def test_split_holds_out_whole_episodes():
     train, held, episodes = split_episodes(demos, 0.25, seed=0)
     assert len(train) + len(held) == len(demos) and len(episodes) == 2
     assert not set(np.unique(train.episode)) & set(np.unique(held.episode))
+    one = Demonstrations.from_arrays(demos.states[:200], demos.actions[:200], 0.05)
+    train, held, pieces = split_episodes(one, 0.2, seed=0)
+    assert len(pieces) == 2 and len(held) == 40
 
 
 def test_dropping_an_unused_mode_keeps_every_decision():

@@ -74,12 +74,14 @@ class InspectionSpec:
         return len(self.components)
 
     def law_family(self) -> PidLawFamily:
-        """Joint-space PD with known gains; the goal (reference) is learned per mode."""
+        """Joint-space PD with known gains on desired accelerations (through InverseDynamics);
+        the goal (reference) is learned per mode."""
         n = len(JOINT_NAMES)
         return PidLawFamily(num_joints=n, learned=("reference",),
                             fixed={"kp": (-self.kp,) * n, "kd": (-self.kd,) * n,
                                    "log_noise": (math.log(0.05),) * n},
-                            wrap_error=False, action_limit=None, dt=self.control_period)
+                            wrap_error=False, action_limit=None, dt=self.control_period,
+                            actuation="acceleration")
 
 
 DEFAULT_INSPECTION = InspectionSpec()

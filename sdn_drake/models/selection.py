@@ -1,8 +1,8 @@
 """Choosing the number of modes K from the data (torch only; no Drake).
 
 For K = 1, 2, ... up to ``max_modes`` SDNs are fitted (``restarts`` seeds each) on the
-demonstrations less some held-out *episodes*; each K is scored by the best restart (lowest
-training NLL: no labels) on the held-out episodes. The chosen K is
+demonstrations less some held-out *episodes* (or pieces of one long episode); each K is scored
+by its best restart (lowest training NLL: no labels) on the held-out episodes. The chosen K is
 
 - ``criterion="heldout"`` (default): the smallest K whose held-out NLL (nats per sample) is
   within ``tolerance`` of the best K's: a mode must earn its keep on unseen episodes;
@@ -98,23 +98,30 @@ class ModeSelection:
     criterion: str
     tolerance: float
     curve: list[ModeCount]
-    train_episodes: list[int]
-    heldout_episodes: list[int]
+    train_samples: int
+    heldout_samples: int
+    heldout_episodes: list[int]     # the pieces' indices when one episode was cut up
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
-def split_episodes(demos: Demonstrations, fraction: float, seed: int):
-    """(training, held-out) demonstrations, holding out whole episodes (a ``fraction`` of
-    them, at least one; drawn with ``seed``)."""
-    episodes = np.unique(demos.episode)
-    if len(episodes) < 2:
-        raise DemonstrationError("choosing K needs at least two episodes (whole episodes are "
-                                 "held out to score each K)")
+def split_episodes(demos: Demonstrations, fraction: float, seed: int, blocks: int = 10):
+    """(training, held-out, held-out episode labels), holding out whole episodes (a
+    ``fraction`` of them, at least one; drawn with ``seed``). A single long episode (a tour
+    recorded in one go) is first cut into ``blocks`` contiguous pieces of time, and whole pieces
+    are held out."""
+    episode = demos.episode
+    if len(np.unique(episode)) == 1:
+        if len(demos) < 2 * blocks:
+            raise DemonstrationError(f"choosing K needs several episodes, or one of at least "
+                                     f"{2 * blocks} samples to cut into pieces; got "
+                                     f"{len(demos)} samples")
+        episode = np.arange(len(demos)) * blocks // len(demos)
+    episodes = np.unique(episode)
     count = min(len(episodes) - 1, max(1, round(fraction * len(episodes))))
     held = np.sort(np.random.default_rng(seed).choice(episodes, count, replace=False))
-    mask = np.isin(demos.episode, held)
+    mask = np.isin(episode, held)
     return demos.select(np.flatnonzero(~mask)), demos.select(np.flatnonzero(mask)), held
 
 
@@ -190,9 +197,8 @@ def select_num_modes(demos: Demonstrations, family: PidLawFamily, encoder, confi
                 >= selection.patience:
             break
     chosen = choose_num_modes(curve, selection.criterion, selection.tolerance)
-    train_episodes = np.setdiff1d(np.unique(demos.episode), held)
     return ModeSelection(chosen, selection.criterion, selection.tolerance, curve,
-                         [int(e) for e in train_episodes], [int(e) for e in held])
+                         len(train), len(heldout), [int(e) for e in held])
 
 
 def drop_unused_modes(model: SwitchingDensityNetwork, data: TrainingData, min_usage: float):

@@ -348,8 +348,9 @@ def identify_report(result: IdentifyResult, family: PidLawFamily, figure_names) 
         s = result.selection
         lines += ["", f"## Number of modes: {s['chosen']} (criterion: {s['criterion']}, "
                   f"tolerance {s['tolerance']} nats/sample)", "",
-                  f"{len(s['heldout_episodes'])} episodes held out; best restart of each K by "
-                  "training NLL.", "",
+                  f"{s['heldout_samples']} samples ({len(s['heldout_episodes'])} whole "
+                  "episodes, or pieces of one) held out; best restart of each K by training "
+                  "NLL.", "",
                   "| K | held-out NLL | training NLL | BIC / N | modes used |",
                   "|---|---|---|---|---|"]
         for c in s["curve"]:
