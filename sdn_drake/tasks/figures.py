@@ -8,11 +8,13 @@ import math
 from pathlib import Path
 
 import numpy as np
+from matplotlib import colormaps
 from matplotlib.colors import ListedColormap
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from sdn_drake.diagrams.inspection import ToolKinematics, project_to_image
+from sdn_drake.laws import wrap_angle
 from sdn_drake.pendulum import state_grid
 from sdn_drake.systems.teacher import MODE_NAMES
 
@@ -224,9 +226,9 @@ def sweep_kde_figure(path, groups: dict[str, list[dict]], kde_grid, log_kde):
 
 
 # ------------------------------------------------------------------------------ identify
-def _mode_colours(num_modes: int):
-    from matplotlib import colormaps
-    return colormaps["tab10"].resampled(max(num_modes, 1))
+def _mode_colours(num_modes: int) -> ListedColormap:
+    """Distinct colours for modes 0..K-1 (tab10's, repeated beyond ten)."""
+    return ListedColormap([colormaps["tab10"].colors[i % 10] for i in range(max(num_modes, 1))])
 
 
 def mode_count_figure(path, curve: list[dict], chosen: int, criterion: str):
@@ -246,10 +248,15 @@ def mode_count_figure(path, curve: list[dict], chosen: int, criterion: str):
     _save(fig, path)
 
 
-def phase_plane_modes_figure(path, policy, states, limits=None, resolution: int = 161):
+def phase_plane_modes_figure(path, policy, states, wrap: bool, resolution: int = 161):
     """One joint: the SDN's mode over the (q, v) plane (as the pendulum's Figure 1), with the
-    demonstrations' states on top, and the law's action (family units)."""
-    q_low, q_high = (limits or (states[:, 0].min(), states[:, 0].max()))
+    demonstrations' states on top, and the law's action (family units). With ``wrap`` the
+    angle is shown on [-pi, pi)."""
+    if wrap:
+        states = np.c_[wrap_angle(states[:, 0]), states[:, 1]]
+        q_low, q_high = -math.pi, math.pi
+    else:
+        q_low, q_high = states[:, 0].min(), states[:, 0].max()
     v_low, v_high = states[:, 1].min(), states[:, 1].max()
     q, v = np.meshgrid(np.linspace(q_low, q_high, resolution),
                        np.linspace(v_low, v_high, resolution))
@@ -294,7 +301,7 @@ def mode_sequence_figure(path, policy, demos, episodes: int = 4):
                    marker="s", s=12)
         if demos.teacher_mode is not None:
             ax.scatter(t, np.full(len(t), low), c=demos.teacher_mode[rows], cmap="Greys",
-                       marker="s", s=12)
+                       vmin=-1, vmax=int(demos.teacher_mode.max()) + 1, marker="s", s=12)
         ax.set_title(f"episode {e}: identified mode (top strip)"
                      + (", demonstrator's mode (bottom strip, grey)"
                         if demos.teacher_mode is not None else ""), fontsize=9)

@@ -11,7 +11,6 @@ score the result.
 """
 
 import copy
-import math
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -239,9 +238,8 @@ def figures_stage(work: Path, policy: Policy, demos: Demonstrations,
     figures.mode_usage_bar_figure(work / "mode_usage.png", shares)
     names.append("mode_usage.png")
     if policy.observation == "state" and policy.num_joints == 1:
-        limits = (-math.pi, math.pi) if policy.family.wrap_mask.all() else None
         figures.phase_plane_modes_figure(work / "mode_regions.png", policy, demos.states,
-                                         limits)
+                                         bool(policy.family.wrap_mask[0]))
         names.append("mode_regions.png")
     else:
         figures.mode_sequence_figure(work / "mode_sequence.png", policy, demos)
