@@ -158,3 +158,34 @@ def test_family_yaml_names_what_each_mode_learns(tmp_path):
     assert family.learned == ["reference"] and family.actuation == "acceleration"
     np.testing.assert_array_equal(family.limit_vector, [2.0, math.inf])
     np.testing.assert_array_equal(family.wrap_mask, [True, False])
+
+
+def test_torque_mode_settles_where_gravity_balances_its_law(tmp_path):
+    """A torque PD law about a raised reference on Drake's pendulum settles below it, where
+    kp (q* - reference) + gravity's generalized force = 0; Linearize says it is stable."""
+    from sdn_drake.analysis.plant_modes import analyse_plant_modes
+    from sdn_drake.diagrams.plant import load_plant
+    from sdn_drake.laws import PidLawFamily
+    from sdn_drake.models.io import save_model
+
+    family = PidLawFamily(num_joints=1, learned=["kp", "kd", "reference"], dt=0.05)
+    demos = Demonstrations.from_arrays(np.random.default_rng(0).normal(size=(50, 2)),
+                                       np.zeros(50), 0.05)
+    model, _ = train_sdn(demos, family, None, SdnConfig(num_modes=2, epochs=1), 0)
+    with torch.no_grad():
+        model.mode_parameters.weight.copy_(torch.tensor([[-20.0, -40.0], [-4.0, -8.0],
+                                                         [1.0, 1.0]]))
+    save_model(model, tmp_path / "sdn.npz")
+    result = analyse_plant_modes(testing_systems.PENDULUM_URL,
+                                 sdn_drake.load(tmp_path / "sdn.npz"))
+    plant = load_plant(testing_systems.PENDULUM_URL)
+    context = plant.CreateDefaultContext()
+    offsets = []
+    for mode, kp in zip(result["modes"], (-20.0, -40.0)):
+        q = mode["equilibrium"][0]
+        plant.SetPositions(context, [q])
+        gravity = plant.CalcGravityGeneralizedForces(context)[0]
+        assert kp * (q - 1.0) + gravity == pytest.approx(0.0, abs=1e-6)
+        assert mode["verdict"] == "asymptotically stable"
+        offsets.append(mode["offset_from_reference"][0])
+    assert offsets[0] < offsets[1] < -0.01      # the softer law sags more
