@@ -194,8 +194,10 @@ class Policy:
         out, _ = self._encode(observation)
         if self.model == "regressor":
             limit = self.family.limit_vector
-            return out if limit is None else np.where(np.isfinite(limit),
-                                                      np.nan_to_num(limit, posinf=0.0) * np.tanh(out), out)
+            if limit is None:
+                return out
+            finite = np.isfinite(limit)
+            return np.where(finite, np.where(finite, limit, 0.0) * np.tanh(out), out)
         k = self.num_modes
         means = out[..., k:k + k * n].reshape(out.shape[:-1] + (k, n))
         best = out[..., :k].argmax(-1)
