@@ -185,3 +185,33 @@ def test_integral_history_is_drake_state_and_matches_the_law():
     expected = family.action(family.unpack(np.array([-10.0, -2.0, -1.5])), r.states[:, :1],
                              r.states[:, 1:], total, count)[:, 0]
     np.testing.assert_allclose(r.actions, expected, atol=1e-12)
+
+
+@pytest.mark.parametrize("kind", ["sdn", "regressor", "mdn"])
+def test_per_joint_limits_and_wrap_agree_between_torch_and_numpy(kind, tmp_path):
+    """A two-joint family with one wrapped, saturated joint and one plain, unlimited joint:
+    the numpy Policy gives the torch model's actions."""
+    family = PidLawFamily(num_joints=2, learned=["kp", "kd", "log_noise"],
+                          wrap_joints=[True, False], action_limits=[1.0, None])
+    rng = np.random.default_rng(3)
+    states = rng.normal(size=(300, 4)) * 3
+    actions = family.saturate(-2.0 * states[:, :2] - 0.5 * states[:, 2:])
+    demos = Demonstrations.from_arrays(states, actions, family.dt)
+    if kind == "sdn":
+        model, _ = train_sdn(demos, family, config=SdnConfig(num_modes=2, epochs=2), seed=0)
+    else:
+        model, _ = train_baseline(kind, demos, family, config=BaselineConfig(epochs=2), seed=0)
+    save_model(model, tmp_path / "m.npz")
+    s = torch.as_tensor(states)
+    with torch.no_grad():
+        if kind == "sdn":
+            params = family.unpack_torch(model(s)[2])
+            expected = family.saturate(family.action_mean_torch(params, s[:, :2], s[:, 2:]))
+        elif kind == "regressor":
+            expected = model(s)
+        else:
+            logits, means, _ = model(s)
+            expected = family.saturate(means[torch.arange(len(s)), logits.argmax(-1)])
+    got = sdn_drake.load(tmp_path / "m.npz").action(states)
+    np.testing.assert_allclose(got, expected.numpy(), rtol=1e-12, atol=1e-12)
+    assert np.abs(got[:, 0]).max() <= 1.0
