@@ -9,8 +9,12 @@ import torch
 
 import sdn_drake
 from sdn_drake import Demonstrations, testing_systems
+from sdn_drake.analysis.plant_modes import analyse_plant_modes
 from sdn_drake.cli import main
-from sdn_drake.config import dump_config
+from sdn_drake.config import dump_config, load_config
+from sdn_drake.diagrams.plant import load_plant
+from sdn_drake.laws import PidLawFamily
+from sdn_drake.models.io import save_model
 from sdn_drake.models.selection import (ModeCount, ModeSelectionConfig, choose_num_modes,
                                         drop_unused_modes, split_episodes)
 from sdn_drake.models.training import SdnConfig, TrainingData, train_sdn
@@ -152,8 +156,6 @@ def test_family_yaml_names_what_each_mode_learns(tmp_path):
     path.write_text("num_joints: 2\nlearned: [reference]\nfixed: {kp: [-4, -4], kd: [-3, -3]}\n"
                     "wrap_joints: [true, false]\naction_limits: [2.0, null]\ndt: 0.02\n"
                     "actuation: acceleration\n")
-    from sdn_drake.config import load_config
-    from sdn_drake.laws import PidLawFamily
     family = load_config(PidLawFamily, path)
     assert family.learned == ["reference"] and family.actuation == "acceleration"
     np.testing.assert_array_equal(family.limit_vector, [2.0, math.inf])
@@ -163,11 +165,6 @@ def test_family_yaml_names_what_each_mode_learns(tmp_path):
 def test_torque_mode_settles_where_gravity_balances_its_law(tmp_path):
     """A torque PD law about a raised reference on Drake's pendulum settles below it, where
     kp (q* - reference) + gravity's generalized force = 0; Linearize says it is stable."""
-    from sdn_drake.analysis.plant_modes import analyse_plant_modes
-    from sdn_drake.diagrams.plant import load_plant
-    from sdn_drake.laws import PidLawFamily
-    from sdn_drake.models.io import save_model
-
     family = PidLawFamily(num_joints=1, learned=["kp", "kd", "reference"], dt=0.05)
     demos = Demonstrations.from_arrays(np.random.default_rng(0).normal(size=(50, 2)),
                                        np.zeros(50), 0.05)

@@ -1,10 +1,14 @@
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from scipy.stats import norm
 
+import sdn_drake
 from sdn_drake.config import config_from_dict, config_from_yaml, config_to_dict, dump_config
+from sdn_drake.features import feature_dim, state_features
 from sdn_drake.laws import PidLawFamily, censored_normal_log_prob, history_sums, wrap_angle
 
 
@@ -118,7 +122,6 @@ def test_per_joint_censoring_and_gradients_are_finite():
                                   family.limit_vector)
     ll.sum().backward()
     assert torch.all(torch.isfinite(mean.grad))
-    from scipy.stats import norm
     np.testing.assert_allclose(ll.detach().numpy()[0], [norm.logcdf(3.5), norm.logpdf(0.0),
                                                         norm.logcdf(4.3)], rtol=1e-10)
 
@@ -129,7 +132,6 @@ def test_per_joint_family_round_trips_yaml_and_features_match():
     assert "action_limits: [1.5, null, 0.7]" in text
     assert config_from_yaml(PidLawFamily, text, "test") == family
     assert config_from_dict(PidLawFamily, config_to_dict(family), "test") == family
-    from sdn_drake.features import feature_dim, state_features
     states = np.random.default_rng(2).normal(size=(4, 6))
     features = state_features(states, family.wrap_mask)
     assert features.shape == (4, feature_dim(3, family.wrap_mask)) == (4, 8)
@@ -154,9 +156,6 @@ def test_per_joint_family_rejects_bad_fields(bad):
 def test_checkpoints_written_at_d7cc5e9_still_load_and_act_the_same(name):
     """Checkpoints made by the code at commit d7cc5e9 (before per-joint wrap and limits and
     the actuation field; see tests/data) load, and give the actions they gave then."""
-    from pathlib import Path
-
-    import sdn_drake
     data = Path(__file__).parent / "data"
     policy = sdn_drake.load(data / f"d7cc5e9_{name}_sdn.npz")
     probe = np.load(data / f"d7cc5e9_{name}_probe.npz")

@@ -3,11 +3,16 @@ line and column."""
 
 import numpy as np
 import pytest
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput
 
 from sdn_drake import testing_systems
 from sdn_drake.demonstrations import (DemonstrationError, Demonstrations, from_drake_logs,
                                       read_csv, read_demonstrations)
-from sdn_drake.diagrams.plant import PlantModelError, build_plant_loop, load_plant
+from sdn_drake.diagrams.plant import (PlantModelError, add_model, build_plant_loop,
+                                     connect_actuation, load_plant)
 
 HEADER = "q0,q1,v0,v1,u0,u1,episode,time,mode"
 
@@ -135,3 +140,28 @@ def test_plant_must_be_fully_actuated_and_fit_the_family(tmp_path):
         load_plant(testing_systems.ARM_URL, testing_systems.pendulum_gains().family)
     with pytest.raises(PlantModelError, match="no such model file"):
         load_plant(tmp_path / "missing.urdf")
+
+
+def test_drake_logs_taken_every_period_pair_the_same_way():
+    """LogVectorOutput(..., publish_period=period): the same pairing as per-step logs."""
+    system = testing_systems.arm_gains()
+    builder = DiagramBuilder()
+    plant = builder.AddSystem(MultibodyPlant(0.0))
+    add_model(plant, system.model)
+    plant.Finalize()
+    teacher = builder.AddSystem(system.teacher(noise=False))
+    builder.Connect(plant.get_state_output_port(), teacher.state_input_port)
+    connect_actuation(builder, plant, system.family, teacher.action_output_port)
+    state_log = LogVectorOutput(plant.get_state_output_port(), builder, publish_period=0.05)
+    action_log = LogVectorOutput(teacher.action_output_port, builder, publish_period=0.05)
+    simulator = Simulator(builder.Build())
+    context = simulator.get_mutable_context()
+    plant.SetPositionsAndVelocities(plant.GetMyMutableContextFromRoot(context),
+                                    [0.9, -0.4, 1.0, 0.0])
+    simulator.AdvanceTo(2.0)
+    demos = from_drake_logs(state_log.FindLog(context), action_log.FindLog(context), 0.05)
+    family = system.family
+    expected = np.stack([family.action(family.unpack(system.laws[m]), x[:2], x[2:])
+                         for m, x in zip(system.switch(demos.states), demos.states)])
+    assert len(demos) == 40
+    np.testing.assert_allclose(demos.actions, expected, atol=1e-12)
