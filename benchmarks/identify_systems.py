@@ -12,7 +12,7 @@ the noise-free demonstrator from the same 10 new initial states.
 
 ``--pendulum`` adds the shipped pendulum teacher (K = 3, its 10,000 pairs); ``--inspection``
 the inspection tour (K = 5) from camera images with the image encoder, with reduced settings
-(``--inspection-epochs``, one restart per K, two final restarts, one worker). Writes
+(``--inspection-epochs``, one restart per K, two final restarts). Writes
 ``results.json`` and ``results.md`` into ``--out`` and prints the table.
 """
 
@@ -95,7 +95,8 @@ def bench_inspection(args, out: Path) -> dict:
     demos, _ = record_tour(spec, args.inspection_tours, {"seed": 0})
     goals = inspection_goals(spec)
     epochs = args.inspection_epochs
-    settings = IdentifyConfig(restarts=2, workers=1, sdn=inspection_sdn_config(epochs=epochs),
+    settings = IdentifyConfig(restarts=2, workers=args.workers,
+                              sdn=inspection_sdn_config(epochs=epochs),
                               selection=ModeSelectionConfig(max_modes=7, restarts=1,
                                                             epochs=epochs))
     result = run_identify(demos, spec.law_family(), out / "inspection", settings,

@@ -281,13 +281,14 @@ def phase_plane_modes_figure(path, policy, states, wrap: bool, resolution: int =
     _save(fig, path)
 
 
-def mode_sequence_figure(path, policy, demos, episodes: int = 4):
-    """Several joints: the identified mode over time in a few episodes (as the paper's
-    Figure 5), with the demonstrator's modes below when known, and the joint positions."""
+def mode_sequence_figure(path, modes, num_modes: int, demos, episodes: int = 4):
+    """Several joints: the identified mode (``modes``, one per sample) over time in a few
+    episodes (as the paper's Figure 5), with the demonstrator's modes below when known, and
+    the joint positions."""
     chosen = np.unique(demos.episode)[:episodes]
     fig = Figure(figsize=(12, 2.2 * len(chosen)), constrained_layout=True)
     axes = np.atleast_1d(fig.subplots(len(chosen), 1, squeeze=False)[:, 0])
-    k = policy.num_modes
+    k = num_modes
     cmap = _mode_colours(k)
     n = demos.num_joints
     for ax, e in zip(axes, chosen):
@@ -295,9 +296,8 @@ def mode_sequence_figure(path, policy, demos, episodes: int = 4):
         t, x = demos.time[rows], demos.states[rows]
         for j in range(n):
             ax.plot(t, x[:, j], lw=1, label=f"q{j}")
-        modes = policy.mode(x)
         low, high = ax.get_ylim()
-        ax.scatter(t, np.full(len(t), high), c=modes, cmap=cmap, vmin=-0.5, vmax=k - 0.5,
+        ax.scatter(t, np.full(len(t), high), c=modes[rows], cmap=cmap, vmin=-0.5, vmax=k - 0.5,
                    marker="s", s=12)
         if demos.teacher_mode is not None:
             ax.scatter(t, np.full(len(t), low), c=demos.teacher_mode[rows], cmap="Greys",

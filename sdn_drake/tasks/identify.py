@@ -233,8 +233,8 @@ def figures_stage(work: Path, policy: Policy, demos: Demonstrations,
                                   [asdict(c) for c in selection.curve], selection.chosen,
                                   selection.criterion)
         names.append("mode_count.png")
-    shares = np.bincount(np.asarray(policy.mode(_observations(policy, demos))),
-                         minlength=policy.num_modes) / len(demos)
+    modes = np.asarray(policy.mode(_observations(policy, demos)))
+    shares = np.bincount(modes, minlength=policy.num_modes) / len(demos)
     figures.mode_usage_bar_figure(work / "mode_usage.png", shares)
     names.append("mode_usage.png")
     if policy.observation == "state" and policy.num_joints == 1:
@@ -242,7 +242,7 @@ def figures_stage(work: Path, policy: Policy, demos: Demonstrations,
                                          bool(policy.family.wrap_mask[0]))
         names.append("mode_regions.png")
     else:
-        figures.mode_sequence_figure(work / "mode_sequence.png", policy, demos)
+        figures.mode_sequence_figure(work / "mode_sequence.png", modes, policy.num_modes, demos)
         names.append("mode_sequence.png")
         if policy.observation == "state":
             figures.mode_projections_figure(work / "mode_projections.png", policy,
