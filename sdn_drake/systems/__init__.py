@@ -8,11 +8,13 @@ from sdn_drake.systems.learned import (LawPolicyController, PolicyController, Sd
                                        as_policy, controller_for)
 from sdn_drake.systems.sampled_law_controller import FixedLawController, SampledLawController
 from sdn_drake.systems.suitcase_oracle import OracleSwitchController
+from sdn_drake.systems.switched_teacher import SwitchedLawTeacher
 from sdn_drake.systems.teacher import (BALANCE, MODE_COLOURS, MODE_NAMES, PUMP, SPIN,
                                        EnergyTeacherGains, PendulumEnergyTeacher, teacher_mode)
 
-__all__ = ["InspectionTeacher", "SampledLawController", "FixedLawController", "SdnController",
-           "LawPolicyController", "PolicyController", "as_policy", "controller_for",
-           "PendulumEnergyTeacher", "EnergyTeacherGains", "teacher_mode", "MODE_COLOURS", "PUMP",
-           "SPIN", "BALANCE", "MODE_NAMES", "KinestheticDemonstrator", "DemonstrationPlan",
-           "DemonstrationNoise", "sample_plan", "OracleSwitchController"]
+__all__ = ["InspectionTeacher", "SwitchedLawTeacher", "SampledLawController",
+           "FixedLawController", "SdnController", "LawPolicyController", "PolicyController",
+           "as_policy", "controller_for", "PendulumEnergyTeacher", "EnergyTeacherGains",
+           "teacher_mode", "MODE_COLOURS", "PUMP", "SPIN", "BALANCE", "MODE_NAMES",
+           "KinestheticDemonstrator", "DemonstrationPlan", "DemonstrationNoise", "sample_plan",
+           "OracleSwitchController"]
