@@ -82,6 +82,22 @@ def train_and_save(model: str, demos: Demonstrations, family: PidLawFamily, conf
     return history
 
 
+def train_stage(job: Callable, config, data_path: Path, checkpoints: Path, progress: bool,
+                baselines=("cnn", "mdn")) -> dict:
+    """SDN restarts (seeds seed, seed + 1, ...) and the baselines, each by ``job(kind,
+    data_path, seed, config, out_path)`` in worker processes; histories by (kind, seed)."""
+    checkpoints.mkdir()
+    jobs = [("sdn", config.seed + i, checkpoints / f"sdn_seed{config.seed + i}.npz")
+            for i in range(config.num_seeds)]
+    jobs += [(kind, config.seed, checkpoints / f"{kind}.npz") for kind in baselines]
+    histories = {}
+    for kind, seed, history in run_jobs(
+            job, [(kind, str(data_path), seed, config, str(path)) for kind, seed, path in jobs],
+            config.workers, "training" if progress else None, unit="model"):
+        histories[(kind, seed)] = history
+    return histories
+
+
 def _version(name: str) -> str:
     try:
         return version(name)

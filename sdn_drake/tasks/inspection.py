@@ -32,7 +32,7 @@ from sdn_drake.policy import Policy
 from sdn_drake.systems.inspection_teacher import InspectionTeacher
 from sdn_drake.systems.learned import SdnController
 from sdn_drake.tasks import figures, reports
-from sdn_drake.tasks.common import default_workers, provenance, run_jobs, train_and_save
+from sdn_drake.tasks.common import default_workers, provenance, train_and_save, train_stage
 from sdn_drake.viz import write_arm_replay, write_camera_gif, write_html_report
 
 
@@ -182,23 +182,6 @@ def record_tour(spec: InspectionSpec, tours: int, metadata: dict,
     return demos, render_fps
 
 
-def train_stage(config: InspectionPipelineConfig, data_path: Path, checkpoints: Path,
-                progress: bool) -> dict:
-    """SDN restarts, CNN and MDN in worker processes; histories by (kind, seed)."""
-    checkpoints.mkdir()
-    seeds = [config.seed + i for i in range(config.num_seeds)]
-    jobs = [("sdn", s, checkpoints / f"sdn_seed{s}.npz") for s in seeds]
-    jobs += [("cnn", config.seed, checkpoints / "cnn.npz"),
-             ("mdn", config.seed, checkpoints / "mdn.npz")]
-    histories = {}
-    for kind, seed, history in run_jobs(
-            _train_job, [(kind, str(data_path), seed, config, str(path))
-                         for kind, seed, path in jobs],
-            config.workers, "training" if progress else None, unit="model"):
-        histories[(kind, seed)] = history
-    return histories
-
-
 def score_restarts(checkpoints: Path, histories: dict, test: Demonstrations,
                    goals: np.ndarray) -> list[GoalRestart]:
     """Goal RMSE on the test half of every SDN restart; the chosen one has the lowest marginal
@@ -285,7 +268,7 @@ def run_inspection_pipeline(out, config: InspectionPipelineConfig | None = None,
         test = demos.select(slice(half, None))
 
         t0 = time.perf_counter()
-        histories = train_stage(config, data_path, work / "checkpoints", progress)
+        histories = train_stage(_train_job, config, data_path, work / "checkpoints", progress)
         timings["training_s"] = time.perf_counter() - t0
 
         rows = score_restarts(work / "checkpoints", histories, test, goals)

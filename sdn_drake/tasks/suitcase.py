@@ -35,7 +35,7 @@ from sdn_drake.policy import Policy
 from sdn_drake.systems.learned import controller_for
 from sdn_drake.systems.suitcase_oracle import OracleSwitchController
 from sdn_drake.tasks import figures, reports
-from sdn_drake.tasks.common import default_workers, provenance, run_jobs, train_and_save
+from sdn_drake.tasks.common import default_workers, provenance, train_and_save, train_stage
 
 NUM_MODES = 2
 """K: the paper's two controllers (under the lip, above the case). Chosen, not identified."""
@@ -234,23 +234,6 @@ def record_stage(spec: SuitcaseSpec, config: SuitcasePipelineConfig,
     return demos
 
 
-def train_stage(config: SuitcasePipelineConfig, data_path: Path, checkpoints: Path,
-                progress: bool) -> dict:
-    """SDN restarts, CNN and MDN in worker processes; histories by (kind, seed)."""
-    checkpoints.mkdir()
-    seeds = [config.seed + i for i in range(config.num_seeds)]
-    jobs = [("sdn", s, checkpoints / f"sdn_seed{s}.npz") for s in seeds]
-    jobs += [("cnn", config.seed, checkpoints / "cnn.npz"),
-             ("mdn", config.seed, checkpoints / "mdn.npz")]
-    histories = {}
-    for kind, seed, history in run_jobs(
-            _train_job, [(kind, str(data_path), seed, config, str(path))
-                         for kind, seed, path in jobs],
-            config.workers, "training" if progress else None, unit="model"):
-        histories[(kind, seed)] = history
-    return histories
-
-
 def score_restarts(checkpoints: Path, histories: dict, demos: Demonstrations,
                    goals: np.ndarray) -> tuple[list[GoalRestart], list[np.ndarray]]:
     """Every SDN restart's goals (modes matched to the hand-picked goals) and agreement with
@@ -323,7 +306,7 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
         demos.save(data_path)
 
         t0 = time.perf_counter()
-        histories = train_stage(config, data_path, work / "checkpoints", progress)
+        histories = train_stage(_train_job, config, data_path, work / "checkpoints", progress)
         timings["training_s"] = time.perf_counter() - t0
         rows, goal_sets = score_restarts(work / "checkpoints", histories, demos, goals)
         chosen = next(i for i, r in enumerate(rows) if r.chosen)
