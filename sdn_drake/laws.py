@@ -248,7 +248,7 @@ class PidLawFamily:
     # ------------------------------------------------------------------ torch evaluation
     def unpack_torch(self, packed):
         """Torch version of :meth:`unpack` (keeps gradients)."""
-        import torch
+        import torch  # torch only when training: the Drake side never needs it
         slices = self.packed_slices()
         shape = packed.shape[:-1] + (self.num_joints,)
         return {name: packed[..., slices[name]] if name in slices
@@ -289,7 +289,7 @@ def censored_normal_log_prob(mean, log_sigma, action, limit):
     ``limit`` is None, one number, or one per joint (last axis; inf: that joint never
     saturates).
     """
-    import torch
+    import torch  # torch only when training: the Drake side never needs it
     sigma = log_sigma.exp()
     z = (action - mean) / sigma
     ll = -0.5 * z * z - log_sigma - 0.5 * math.log(2.0 * math.pi)
