@@ -236,7 +236,7 @@ class PidLawFamily:
         if limits is None:
             return u
         if not isinstance(u, np.ndarray) and hasattr(u, "clamp"):
-            import torch
+            import torch  # only reached with torch tensors (training)
             limits = torch.as_tensor(limits, dtype=u.dtype)
             return torch.maximum(torch.minimum(u, limits), -limits)
         return np.clip(u, -limits, limits)
@@ -260,7 +260,7 @@ class PidLawFamily:
         e = q - params["reference"]
         mask = self.wrap_mask
         if mask.any():
-            import torch
+            import torch  # only reached with torch tensors (training)
             e = torch.where(torch.as_tensor(mask), wrap_angle(e), e)
         u = params["kp"] * e + params["kd"] * v
         if self.has_integral:
