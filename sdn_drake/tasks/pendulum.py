@@ -291,7 +291,7 @@ def figures_stage(work: Path, policy: Policy, chosen: RestartResult, histories: 
 
 def media_stage(work: Path, policy: Policy, chosen: RestartResult,
                 config: PendulumPipelineConfig) -> list[tuple[str, str]]:
-    """The Meshcat replay (teacher and SDN side by side from the same start states, the rods
+    """The Meshcat replay (teacher and SDN side by side from the same two start states, the rods
     coloured by mode, the SDN's modes matched to the teacher's) and the SDN's swing-up GIF over
     its mode map; returns the (file, caption) pairs for report.html."""
     spec = GYM_PENDULUM
@@ -300,8 +300,7 @@ def media_stage(work: Path, policy: Policy, chosen: RestartResult,
     def as_teacher(modes):
         return np.array([mapping.get(int(m), 0) for m in np.atleast_1d(modes)])
 
-    starts = {"from hanging": (0.05, 0.0), "sideways": (np.pi / 2, -1.0),
-              "evaluation start": tuple(spec.sample_initial_states(1, config.seed + 30_000)[0])}
+    starts = {"A": (0.05, 0.0), "B": (np.pi / 2, -1.0)}     # from hanging; sideways, falling
     loops = {"teacher": PendulumClosedLoop(PendulumEnergyTeacher(config.teacher, spec)),
              "SDN": PendulumClosedLoop(SdnController(policy))}
     episodes, labels = [], []
@@ -311,9 +310,10 @@ def media_stage(work: Path, policy: Policy, chosen: RestartResult,
             if name == "SDN":
                 rollout.modes = as_teacher(rollout.modes)
             episodes.append(rollout)
-            labels.append(f"{name}, {start}")
+            labels.append(f"{name} {start}")
     write_pendulum_replay(work / "replay.html", episodes, labels, MODE_NAMES, MODE_COLOURS,
-                          spec.torque_limit, title="teacher and SDN from the same start states")
+                          spec.torque_limit, title="teacher and SDN from the same starts: "
+                          "A from hanging, B sideways and falling")
     theta_up, theta_dot, grid = state_grid()
     mode_map = ModeMap(theta_up, theta_dot,
                        as_teacher(policy.mode(grid)).reshape(len(theta_dot), len(theta_up)))
@@ -323,7 +323,7 @@ def media_stage(work: Path, policy: Policy, chosen: RestartResult,
                        title="SDN swing-up from hanging, over its mode map")
     return [("swing_up.gif", "The SDN swinging up from hanging, beside its path over the SDN's "
              "mode map (colours: the matched teacher modes)"),
-            ("replay.html", "Meshcat replay: teacher and SDN from three start states")]
+            ("replay.html", "Meshcat replay: teacher and SDN from the same two start states")]
 
 
 def write_html(work: Path, media: list[tuple[str, str]]):

@@ -138,7 +138,7 @@ def pendulum_report(result, config) -> str:
               "over the SDN's mode map; eigenvalues per mode.",
               "- `swing_up.gif`: the SDN swinging up from hanging beside its path over its mode "
               "map; `replay.html`: a Meshcat replay (one self-contained page) of the teacher and "
-              "the SDN from the same three start states, the rods coloured by mode.",
+              "the SDN from the same two start states, the rods coloured by mode.",
               "- `report.html`: this report with every figure and the animation inline.", "",
               "## Time", "",
               ", ".join(f"{k.replace('_s', '')} {v:.0f} s" for k, v in m["timings"].items()), ""]
