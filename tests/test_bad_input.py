@@ -5,6 +5,7 @@ type and that the message names the file, field or port."""
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 import zipfile
@@ -133,7 +134,6 @@ def test_bad_demonstrations_are_refused(change, message):
 
 
 def _escape(text):
-    import re
     return re.escape(text)
 
 

@@ -46,8 +46,8 @@ def test_random_initialisation_is_honoured_and_still_trains():
     config = SdnConfig(num_modes=2, epochs=1, batch_size=128, learning_rate=1e-12,
                        init="random", init_gain_std=0.5)
     model, _ = train_sdn(demos, GAIN_FAMILY, config=config, seed=0)
-    gains = model.mode_table().numpy()[:, :2]
-    assert np.all(np.abs(gains) < 3.0)            # N(0, 0.5^2) draws, not a local fit
+    kp = np.sort(model.mode_table().numpy()[:, 0])
+    assert np.abs(kp - [-3.0, 2.0]).max() > 0.5   # N(0, 0.5^2) draws, not the local fit
     local, _ = train_sdn(demos, GAIN_FAMILY, config=SdnConfig(
         num_modes=2, epochs=1, batch_size=128, learning_rate=1e-12), seed=0)
     np.testing.assert_allclose(np.sort(local.mode_table().numpy()[:, 0]), [-3.0, 2.0], atol=0.1)

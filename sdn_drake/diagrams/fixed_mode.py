@@ -13,7 +13,7 @@ from pydrake.systems.primitives import AffineSystem, Saturation
 
 from sdn_drake.diagrams.assets import load_arm
 from sdn_drake.diagrams.pendulum import set_pendulum_parameters
-from sdn_drake.diagrams.plant import add_model, check_fully_actuated, connect_actuation
+from sdn_drake.diagrams.plant import connect_actuation, new_plant_builder
 from sdn_drake.laws import PidLawFamily
 from sdn_drake.pendulum import PendulumSpec
 
@@ -89,12 +89,7 @@ def plant_mode_loop(model, family: PidLawFamily, parameters: dict):
     reference); integral terms are not supported here."""
     if family.has_integral:
         raise ValueError("plant_mode_loop: laws with an integral term are not supported")
-    builder = DiagramBuilder()
-    plant = builder.AddSystem(MultibodyPlant(0.0))
-    plant.set_name("plant")
-    add_model(plant, model)
-    plant.Finalize()
-    check_fully_actuated(plant, model, family)
+    builder, plant = new_plant_builder(model, family)
     kp, kd = np.asarray(parameters["kp"], float), np.asarray(parameters["kd"], float)
     reference = np.asarray(parameters["reference"], float)
     law = builder.AddSystem(_state_feedback(np.hstack([np.diag(kp), np.diag(kd)]),

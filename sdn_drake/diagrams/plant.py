@@ -102,15 +102,22 @@ class PlantLoop:
     period: float
 
 
-def build_plant_loop(model, controller, family: PidLawFamily) -> PlantLoop:
-    """Diagram: the plant of ``model`` <- ``controller`` (sampled every ``controller.period``),
-    with the state, action and mode logged at every simulator step."""
+def new_plant_builder(model, family: PidLawFamily | None = None):
+    """(DiagramBuilder, the finalised continuous MultibodyPlant of ``model`` named "plant"),
+    checked to be fully actuated (and to fit ``family``)."""
     builder = DiagramBuilder()
     plant = builder.AddSystem(MultibodyPlant(0.0))
     plant.set_name("plant")
     add_model(plant, model)
     plant.Finalize()
     check_fully_actuated(plant, model, family)
+    return builder, plant
+
+
+def build_plant_loop(model, controller, family: PidLawFamily) -> PlantLoop:
+    """Diagram: the plant of ``model`` <- ``controller`` (sampled every ``controller.period``),
+    with the state, action and mode logged at every simulator step."""
+    builder, plant = new_plant_builder(model, family)
     builder.AddSystem(controller)
     builder.Connect(plant.get_state_output_port(), controller.state_input_port)
     connect_actuation(builder, plant, family, controller.action_output_port)
