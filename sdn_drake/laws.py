@@ -294,17 +294,20 @@ def censored_normal_log_prob(mean, log_sigma, action, limit):
     z = (action - mean) / sigma
     ll = -0.5 * z * z - log_sigma - 0.5 * math.log(2.0 * math.pi)
     if limit is not None:
-        limit = torch.as_tensor(limit, dtype=mean.dtype)
-        finite = torch.isfinite(limit)
-        safe = torch.where(finite, limit, torch.zeros_like(limit))
-        upper = finite & (action >= safe - _SATURATION_TOLERANCE)
-        lower = finite & (action <= -safe + _SATURATION_TOLERANCE)
-        # (The tails are evaluated only where they are used, so that no gradient sees inf.)
-        zero = torch.zeros_like(mean)
-        ll = torch.where(upper, torch.special.log_ndtr(torch.where(upper, (mean - safe) / sigma,
-                                                                   zero)), ll)
-        ll = torch.where(lower, torch.special.log_ndtr(torch.where(lower, (-safe - mean) / sigma,
-                                                                   zero)), ll)
+        limit = np.broadcast_to(np.asarray(limit, dtype=float), mean.shape[-1:])
+        finite = np.isfinite(limit)
+        safe = torch.as_tensor(np.where(finite, limit, 0.0), dtype=mean.dtype)
+        # An unlimited joint's bound is inf, so no action counts as saturated there.
+        bound = torch.as_tensor(np.where(finite, limit, np.inf) - _SATURATION_TOLERANCE,
+                                dtype=mean.dtype)
+        upper, lower = action >= bound, action <= -bound
+        # One tail per sample: P(mean + noise >= limit) above, P(... <= -limit) below. It is
+        # evaluated only where it is used, so that no gradient sees inf.
+        beyond = torch.where(upper, mean - safe, -safe - mean)
+        saturated = upper | lower
+        tail = torch.special.log_ndtr(torch.where(saturated, beyond / sigma,
+                                                  torch.zeros_like(mean)))
+        ll = torch.where(saturated, tail, ll)
     return ll
 
 

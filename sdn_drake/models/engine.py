@@ -37,7 +37,7 @@ def fit(model: torch.nn.Module, batch_loss: Callable, num_samples: int, *, epoch
         history: per-epoch lists (each term's batch mean, ``temperature``, after_epoch's
         entries) and ``seconds``.
     """
-    optimiser = torch.optim.Adam(model.parameters(), lr=learning_rate)
+    optimiser = torch.optim.Adam(model.parameters(), lr=learning_rate, foreach=True)
     schedule = (torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, epochs)
                 if learning_rate_decay else None)
     history = defaultdict(list)

@@ -34,24 +34,21 @@ def mixture_log_likelihood(log_weights, component_log_likelihoods):
 
 
 def law_log_likelihood(family: PidLawFamily, states, actions, packed, history=None):
-    """(B,) log-likelihood of ``actions`` under the laws with packed parameters ``packed``
-    (B, P); ``history`` = (history_sum, history_count) for families with an integral term."""
+    """Log-likelihood of ``actions`` (..., n) at ``states`` (..., 2n) under the laws with packed
+    parameters ``packed`` (..., P), summed over joints; the leading axes broadcast.
+    ``history`` = (history_sum (..., n), history_count (...)) for families with an integral
+    term."""
     n = family.num_joints
     history_sum, history_count = history if history is not None else (None, None)
-    return family.log_likelihood_torch(family.unpack_torch(packed), states[:, :n],
-                                       states[:, n:], actions, history_sum, history_count)
+    return family.log_likelihood_torch(family.unpack_torch(packed), states[..., :n],
+                                       states[..., n:], actions, history_sum, history_count)
 
 
 def table_log_likelihoods(family: PidLawFamily, table, states, actions, history=None):
-    """(B, K) log-likelihood of every sample under every row of the (K, P) parameter table."""
-    b, k = len(states), len(table)
-    packed = table[None, :, :].expand(b, k, table.shape[1]).reshape(b * k, -1)
-
-    def rep(t):
-        return t.repeat_interleave(k, dim=0)
-
-    hist = None if history is None else (rep(history[0]), rep(history[1]))
-    return law_log_likelihood(family, rep(states), rep(actions), packed, hist).reshape(b, k)
+    """(B, K) log-likelihood of every sample under every row of the (K, P) parameter table
+    (one broadcast evaluation of all K laws)."""
+    hist = None if history is None else (history[0][:, None], history[1][:, None])
+    return law_log_likelihood(family, states[:, None], actions[:, None], table[None], hist)
 
 
 def _check_target(target: str):
@@ -141,9 +138,9 @@ class MixtureDensityNetwork(nn.Module):
     def log_likelihood(self, observations, states, actions, history=None):
         if self.target == "law":
             logits, params = self(observations)
-            per_component = torch.stack([law_log_likelihood(self.family, states, actions,
-                                                            params[:, c], history)
-                                         for c in range(self.num_components)], 1)
+            hist = None if history is None else (history[0][:, None], history[1][:, None])
+            per_component = law_log_likelihood(self.family, states[:, None], actions[:, None],
+                                               params, hist)
         else:
             logits, means, log_std = self(observations)
             per_component = censored_normal_log_prob(means, log_std, actions[:, None, :],
