@@ -13,29 +13,49 @@ import numpy as np
 
 
 def _periodic_mask(periodic, num_joints: int) -> np.ndarray:
-    return np.broadcast_to(np.asarray(periodic, dtype=bool), (num_joints,))
+    mask = np.asarray(periodic, dtype=bool)
+    if mask.ndim == 0:
+        return np.full(num_joints, bool(mask))
+    if mask.shape != (num_joints,):
+        raise ValueError(f"periodic must be one bool or {num_joints}, got shape {mask.shape}")
+    return mask
+
+
+class StateFeatureMap:
+    """The map (..., 2n) states -> features ``[cos q_w, sin q_w, q_r, v]``, where ``q_w`` are
+    the positions of the periodic joints and ``q_r`` the others (so all periodic: ``[cos q,
+    sin q, v]``; none: the states themselves). Works for numpy arrays and torch tensors.
+
+    The joint split is computed once: a controller maps one state at every step.
+    """
+
+    def __init__(self, num_joints: int, periodic):
+        mask = _periodic_mask(periodic, num_joints)
+        self.num_joints = num_joints
+        self.any_periodic = bool(mask.any())
+        # Basic slices where they suffice (no copy), index arrays otherwise.
+        self.wrapped = slice(None) if mask.all() else np.flatnonzero(mask)
+        self.plain = slice(0, 0) if mask.all() else np.flatnonzero(~mask)
+
+    def __call__(self, states):
+        if not self.any_periodic:
+            return states
+        n = self.num_joints
+        q, v = states[..., :n], states[..., n:]
+        if isinstance(states, np.ndarray):
+            qw = q[..., self.wrapped]
+            return np.concatenate((np.cos(qw), np.sin(qw), q[..., self.plain], v), axis=-1)
+        import torch  # only reached with torch tensors: inference never imports torch
+        wrapped, plain = ((s if isinstance(s, slice) else torch.as_tensor(s))
+                          for s in (self.wrapped, self.plain))
+        qw = q[..., wrapped]
+        return torch.cat([torch.cos(qw), torch.sin(qw), q[..., plain], v], dim=-1)
 
 
 def state_features(states, periodic):
-    """(..., 2n) states -> features: ``[cos q_w, sin q_w, q_r, v]`` where ``q_w`` are the
-    positions of the periodic joints and ``q_r`` the others (so all periodic: ``[cos q, sin q,
-    v]``; none: the states themselves).
-
-    ``periodic`` is one bool for every joint or one per joint. Works for numpy arrays and torch
-    tensors.
-    """
-    n = states.shape[-1] // 2
-    mask = _periodic_mask(periodic, n)
-    if not mask.any():
-        return states
-    q, v = states[..., :n], states[..., n:]
-    wrapped, plain = np.flatnonzero(mask), np.flatnonzero(~mask)
-    if isinstance(states, np.ndarray):
-        qw = q[..., wrapped]
-        return np.concatenate([np.cos(qw), np.sin(qw), q[..., plain], v], axis=-1)
-    import torch  # only reached with torch tensors: inference never imports torch
-    qw = q[..., torch.as_tensor(wrapped)]
-    return torch.cat([torch.cos(qw), torch.sin(qw), q[..., torch.as_tensor(plain)], v], dim=-1)
+    """:class:`StateFeatureMap` of ``states`` (..., 2n); ``periodic`` is one bool for every
+    joint or one per joint."""
+    return StateFeatureMap(states.shape[-1] // 2, periodic)(states)
 
 
 def feature_dim(num_joints: int, periodic) -> int:

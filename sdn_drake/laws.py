@@ -201,8 +201,15 @@ class PidLawFamily:
                              f"got shape {packed.shape}")
         slices = self.packed_slices()
         shape = packed.shape[:-1] + (self.num_joints,)
-        return {name: packed[..., slices[name]] if name in slices
-                else np.broadcast_to(self.default(name), shape) for name in PARAMETER_NAMES}
+        params = {}
+        for name in PARAMETER_NAMES:
+            if name in slices:
+                params[name] = packed[..., slices[name]]
+            else:
+                value = self.default(name)
+                # (A single law needs no broadcast: this runs at every controller step.)
+                params[name] = value if value.shape == shape else np.broadcast_to(value, shape)
+        return params
 
     def pack(self, params: Mapping[str, np.ndarray]) -> np.ndarray:
         """Inverse of :meth:`unpack` for the learned names."""

@@ -11,32 +11,41 @@ reads the state.
 import numpy as np
 
 from sdn_drake.checkpoint import CheckpointError, ModelDescription, read_checkpoint
-from sdn_drake.features import state_features
+from sdn_drake.features import StateFeatureMap
 
 
 def _relu_layers(layers, h):
+    """Dense layers ``h @ w_t + b`` (weights stored transposed), ReLU between them."""
     last = len(layers) - 1
-    for i, (w, b) in enumerate(layers):
-        h = h @ w.T + b
+    for i, (w_t, b) in enumerate(layers):
+        h = np.dot(h, w_t)
+        h += b
         if i < last:
-            h = np.maximum(h, 0.0)
+            np.maximum(h, 0.0, out=h)
     return h
 
 
 class _StateEncoder:
-    """Evaluates the torch StateEncoder layout (features, standardisation, MLP) from arrays."""
+    """Evaluates the torch StateEncoder layout (features, standardisation, MLP) from arrays.
+
+    The standardisation is folded into the first layer and the weights are stored transposed,
+    once at load time: a controller evaluates this at every step, where each numpy call costs
+    about a microsecond whatever its size.
+    """
 
     def __init__(self, description: ModelDescription, arrays: dict):
-        self.periodic = description.family.wrap_mask
-        self.mean = arrays["encoder.feature_mean"]
-        self.std = arrays["encoder.feature_std"]
+        family = description.family
+        self.features = StateFeatureMap(family.num_joints, family.wrap_mask)
         depth = len(description.encoder.hidden) + 1
-        self.layers = [(arrays[f"encoder.net.{2 * i}.weight"], arrays[f"encoder.net.{2 * i}.bias"])
-                       for i in range(depth)]
+        weights = [(arrays[f"encoder.net.{2 * i}.weight"], arrays[f"encoder.net.{2 * i}.bias"])
+                   for i in range(depth)]
+        w0, b0 = weights[0]
+        w0 = w0 / arrays["encoder.feature_std"]
+        weights[0] = (w0, b0 - w0 @ arrays["encoder.feature_mean"])
+        self.layers = [(np.ascontiguousarray(w.T), b) for w, b in weights]
 
     def __call__(self, states: np.ndarray) -> np.ndarray:
-        return _relu_layers(self.layers, (state_features(states, self.periodic) - self.mean)
-                            / self.std)
+        return _relu_layers(self.layers, self.features(states))
 
 
 class _ImageEncoder:
@@ -50,7 +59,7 @@ class _ImageEncoder:
                        arrays[f"encoder.net.{2 * i}.bias"].astype(np.float32))
                       for i in range(len(spec.channels))]
         dense = 2 * len(spec.channels) + 1
-        self.dense = [(arrays[f"encoder.net.{i}.weight"].astype(np.float32),
+        self.dense = [(arrays[f"encoder.net.{i}.weight"].T.astype(np.float32),
                        arrays[f"encoder.net.{i}.bias"].astype(np.float32))
                       for i in (dense, dense + 2)]
 
@@ -113,8 +122,8 @@ class Policy:
             raise ValueError(f"state must be real numbers with {n2} entries [q "
                              f"({self.num_joints}), v ({self.num_joints})] in its last axis, got "
                              f"{state.dtype} of shape {state.shape}")
-        state = state.astype(float)
-        if not np.all(np.isfinite(state)):
+        state = state.astype(float, copy=False)
+        if not np.isfinite(state).all():
             raise ValueError(f"state holds NaN or inf: {state!r}")
         return state
 

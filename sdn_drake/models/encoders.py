@@ -17,8 +17,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from sdn_drake.features import (EncoderSpec, ImageEncoderSpec, StateEncoderSpec, feature_dim,
-                                state_features)
+from sdn_drake.features import (EncoderSpec, ImageEncoderSpec, StateEncoderSpec,
+                                StateFeatureMap, feature_dim, state_features)
 from sdn_drake.laws import PidLawFamily
 
 
@@ -50,6 +50,7 @@ class StateEncoder(nn.Module):
         super().__init__()
         self.num_joints = num_joints
         self.periodic = periodic
+        self.feature_map = StateFeatureMap(num_joints, periodic)
         self.spec = StateEncoderSpec(list(hidden))
         d = feature_dim(num_joints, periodic)
         self.register_buffer("feature_mean", torch.zeros(d))
@@ -64,7 +65,7 @@ class StateEncoder(nn.Module):
         self.feature_std.copy_(std)
 
     def features(self, states):
-        return (state_features(states, self.periodic) - self.feature_mean) / self.feature_std
+        return (self.feature_map(states) - self.feature_mean) / self.feature_std
 
     def forward(self, states):
         return self.net(self.features(states))

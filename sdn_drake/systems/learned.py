@@ -38,7 +38,8 @@ class LawPolicyController(SampledLawController):
                                   "actions has no law parameters; use PolicyController")
         table = policy.mode_table if policy.model == "sdn" else np.zeros(
             (policy.num_modes, policy.family.num_learned))
-        super().__init__(policy.family, table, policy.family.dt if period is None else period)
+        super().__init__(policy.family, table, policy.family.dt if period is None else period,
+                         table_laws=policy.model == "sdn")
         self.policy = policy
         self.image_input_port = None
         if policy.observation == "image":

@@ -21,11 +21,13 @@ class SampledLawController(LeafSystem):
     When the family has an integral term the last L positions are kept in discrete state too.
 
     Subclasses implement :meth:`select_mode`; ``mode_parameters`` is the (K, num_learned) table of
-    the modes' packed parameters. A subclass whose law parameters are not a fixed table (a
-    network that predicts them) overrides :meth:`select_law` instead.
+    the modes' packed parameters, each row unpacked once here. A subclass whose law parameters
+    are not a fixed table (a network that predicts them) overrides :meth:`select_law` instead
+    and passes ``table_laws=False``.
     """
 
-    def __init__(self, family: PidLawFamily, mode_parameters, period: float):
+    def __init__(self, family: PidLawFamily, mode_parameters, period: float,
+                 table_laws: bool = True):
         super().__init__()
         mode_parameters = np.asarray(mode_parameters, dtype=float)
         if mode_parameters.ndim != 2 or mode_parameters.shape[1] != family.num_learned:
@@ -35,6 +37,8 @@ class SampledLawController(LeafSystem):
             raise ValueError(f"period must be > 0 s, got {period}")
         self.family = family
         self.mode_parameters = mode_parameters
+        # The unpacked law of every table row, when select_law only ever returns table rows.
+        self._table_laws = [family.unpack(row) for row in mode_parameters] if table_laws else None
         self.period = period
         n = family.num_joints
         self._n = n
@@ -84,7 +88,8 @@ class SampledLawController(LeafSystem):
         n = self._n
         q, v = x[:n], x[n:]
         mode, packed = self.select_law(context, x)
-        law = self.family.unpack(packed)
+        law = (self.family.unpack(packed) if self._table_laws is None
+               else self._table_laws[mode])
         if self._window:
             history = context.get_discrete_state(self._history).get_value()
             past = history[:-1].reshape(self._window, n)

@@ -66,6 +66,11 @@ def run_jobs(function: Callable, jobs: Iterable[tuple], workers: int,
     pool.shutdown(wait=True)
 
 
+def call(function: Callable, *args):
+    """``function(*args)``: a job for :func:`run_jobs` whose jobs run different functions."""
+    return function(*args)
+
+
 def train_and_save(model: str, demos: Demonstrations, family: PidLawFamily, config, seed: int,
                    out_path) -> dict:
     """Trains one model ("sdn", "regressor" or "mdn") with a pipeline config's ``encoder`` and

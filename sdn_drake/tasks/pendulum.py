@@ -31,11 +31,23 @@ from sdn_drake.policy import Policy
 from sdn_drake.systems import PendulumEnergyTeacher, SdnController, controller_for
 from sdn_drake.systems.teacher import MODE_COLOURS, MODE_NAMES, EnergyTeacherGains, teacher_mode
 from sdn_drake.tasks import figures, reports
-from sdn_drake.tasks.common import default_workers, provenance, run_jobs, train_and_save
+from sdn_drake.tasks.common import call, default_workers, provenance, run_jobs, train_and_save
 from sdn_drake.tasks.stability import analyse_and_write, stability_summary
 from sdn_drake.viz import ModeMap, write_html_report, write_pendulum_gif, write_pendulum_replay
 
 BASELINES = {"fc": "regressor", "mdn": "mdn"}     # name in the report: model trained
+
+
+def pendulum_sdn_config(**overrides) -> SdnConfig:
+    """The pendulum SDN's training settings: 120 epochs of batch 1024 at learning rate 0.03.
+
+    On the 10,000 demonstration pairs that is 1,080 Adam steps, about 3 s per restart on one
+    core; every restart meets the pendulum targets (mode agreement >= 0.99, gain error < 1 %).
+    (300 epochs of batch 256 at 0.01, 11,700 steps and about 21 s, agree 0.3 points better.)
+    """
+    settings = dict(batch_size=1024, epochs=120, learning_rate=0.03)
+    settings.update(overrides)
+    return SdnConfig(**settings)
 
 
 @dataclass
@@ -49,10 +61,11 @@ class PendulumPipelineConfig:
     demo_start_speed: float = 6.0       # rad/s
     action_noise: float = 0.05          # N·m, the demonstrator's
     eval_episodes: int = 1000
+    restart_eval_episodes: int = 200    # the other restarts: the first this many of them
     stability_episodes: int = 100       # SDN swing-ups checked for sequential composition
     teacher: EnergyTeacherGains = field(default_factory=EnergyTeacherGains)
     encoder: StateEncoderSpec = field(default_factory=StateEncoderSpec)
-    sdn: SdnConfig = field(default_factory=SdnConfig)
+    sdn: SdnConfig = field(default_factory=pendulum_sdn_config)
     baseline: BaselineConfig = field(default_factory=BaselineConfig)
     workers: int = field(default_factory=default_workers)
 
@@ -61,7 +74,8 @@ class PendulumPipelineConfig:
 
     def validate(self):
         check_seed_and_counts(self, "num_seeds", "num_samples", "demo_episode_steps",
-                              "eval_episodes", "stability_episodes", "workers")
+                              "eval_episodes", "restart_eval_episodes", "stability_episodes",
+                              "workers")
         if not (self.action_noise >= 0 and self.demo_start_speed >= 0):
             raise ValueError("action_noise and demo_start_speed must be >= 0")
 
@@ -148,6 +162,14 @@ def _evaluate_job(name: str, controller_source, initial_states: np.ndarray,
     return name, evaluate_closed_loop(controller, initial_states)
 
 
+def _stability_job(checkpoint: str, out_dir: str, config: PendulumPipelineConfig):
+    """The chosen SDN's stability analysis, written into ``out_dir``."""
+    return "stability", analyse_and_write(
+        Policy(checkpoint), Path(out_dir), "sdn.npz",
+        teacher_gains=(config.teacher.balance_kp, config.teacher.balance_kd),
+        swing_up_episodes=config.stability_episodes, seed=config.seed, progress=False)
+
+
 # --------------------------------------------------------------------------- stages
 def record_stage(config: PendulumPipelineConfig, path: Path, progress: bool) -> Demonstrations:
     """The teacher's demonstrations, recorded in Drake and saved to ``path``."""
@@ -190,19 +212,33 @@ def choose_restart(histories: dict[int, dict]) -> int:
     return min(histories, key=lambda seed: histories[seed]["final_nll"])
 
 
+def restart_episodes(config: PendulumPipelineConfig) -> int:
+    """How many of the evaluation episodes every restart is scored on."""
+    return min(config.restart_eval_episodes, config.eval_episodes)
+
+
 def evaluate_stage(config: PendulumPipelineConfig, checkpoints: Path, seeds: list[int],
-                   progress: bool) -> dict[str, np.ndarray]:
-    """Per-episode rewards of the teacher, every restart and the baselines, from the same
-    initial states, in Drake closed loop."""
+                   chosen_seed: int, stability_dir: Path,
+                   progress: bool) -> tuple[dict[str, np.ndarray], dict]:
+    """Per-episode rewards in Drake closed loop, from the same initial states: the teacher,
+    the baselines and the chosen restart over all ``eval_episodes``, the other restarts over
+    the first :func:`restart_episodes`. The chosen SDN's stability analysis runs in the same
+    worker pool (written to ``stability_dir``). Returns (rewards, stability analysis)."""
     initial_states = GYM_PENDULUM.sample_initial_states(config.eval_episodes,
                                                         config.seed + 10_000)
     sources = {"teacher": "teacher", **{kind: str(checkpoints / f"{kind}.npz")
                                         for kind in BASELINES}}
     sources.update({f"sdn_seed{s}": str(checkpoints / f"sdn_seed{s}.npz") for s in seeds})
-    return dict(run_jobs(_evaluate_job, [(name, source, initial_states, config.teacher)
-                                         for name, source in sources.items()],
-                         config.workers, "closed-loop evaluation" if progress else None,
-                         unit="controller"))
+    # The longest job first, so that the pool stays busy to the end.
+    jobs = [(_stability_job, sources[f"sdn_seed{chosen_seed}"], str(stability_dir), config)]
+    for name, source in sources.items():
+        restart = name.startswith("sdn_seed") and name != f"sdn_seed{chosen_seed}"
+        states = initial_states[:restart_episodes(config)] if restart else initial_states
+        jobs.append((_evaluate_job, name, source, states, config.teacher))
+    results = dict(run_jobs(call, jobs, config.workers,
+                            "closed-loop evaluation" if progress else None, unit="job"))
+    stability = results.pop("stability")
+    return results, stability
 
 
 def score_restarts(config: PendulumPipelineConfig, demos: Demonstrations, checkpoints: Path,
@@ -210,6 +246,7 @@ def score_restarts(config: PendulumPipelineConfig, demos: Demonstrations, checkp
     """Mode agreement and gain error of every restart against the teacher (evaluation only)."""
     family = GYM_PENDULUM.law_family()
     teacher_table = config.teacher.mode_parameters(config.action_noise)
+    episodes = restart_episodes(config)
     rows = []
     for seed in histories:
         policy = Policy(checkpoints / f"sdn_seed{seed}.npz")
@@ -217,7 +254,7 @@ def score_restarts(config: PendulumPipelineConfig, demos: Demonstrations, checkp
         matching = best_mode_matching(predicted, demos.teacher_mode, policy.num_modes, 3)
         errors = gain_relative_errors(family, policy.mode_table, teacher_table, matching)
         rows.append(RestartResult(
-            seed=seed, mean_reward=float(rewards[f"sdn_seed{seed}"].mean()),
+            seed=seed, mean_reward=float(rewards[f"sdn_seed{seed}"][:episodes].mean()),
             mode_agreement=mode_agreement(predicted, demos.teacher_mode, policy.num_modes, 3),
             gain_rel_error=max(errors.values()), training_nll=histories[seed]["final_nll"],
             training_seconds=histories[seed]["seconds"],
@@ -244,13 +281,16 @@ def learned_laws(policy: Policy, matching: dict[str, str], config: PendulumPipel
     return rows
 
 
-def targets(controllers: dict, rows: list[RestartResult]) -> dict:
-    """The pendulum issue's targets, measured."""
-    teacher_mean = controllers["teacher"].mean_reward
-    within = [abs(r.mean_reward - teacher_mean) <= 0.03 * abs(teacher_mean) for r in rows]
+def targets(controllers: dict, rows: list[RestartResult], teacher_restart_reward: float) -> dict:
+    """The pendulum issue's targets, measured. A restart's reward is compared with the
+    teacher's over the same episodes (``teacher_restart_reward``)."""
+    within = [abs(r.mean_reward - teacher_restart_reward) <= 0.03 * abs(teacher_restart_reward)
+              for r in rows]
     good = [w and r.mode_agreement >= 0.95 and r.gain_rel_error <= 0.10
             for w, r in zip(within, rows)]
-    return {"teacher_at_least_paper": teacher_mean >= reports.PAPER_TABLE_1["teacher"][0],
+    return {"teacher_at_least_paper": controllers["teacher"].mean_reward
+            >= reports.PAPER_TABLE_1["teacher"][0],
+            "teacher_restart_reward": teacher_restart_reward,
             "seeds_meeting_all": int(sum(good)), "seeds_total": len(rows),
             "seeds_within_3pct_reward": int(sum(within)),
             "chosen_sdn_beats_fc": controllers["sdn"].mean_reward
@@ -363,9 +403,10 @@ def run_pendulum_pipeline(out, config: PendulumPipelineConfig | None = None,
         shutil.copy(checkpoints / f"sdn_seed{chosen_seed}.npz", work / "sdn.npz")
 
         t0 = time.perf_counter()
-        rewards = evaluate_stage(config, checkpoints, list(histories), progress)
+        rewards, stability = evaluate_stage(config, checkpoints, list(histories), chosen_seed,
+                                            work / "stability", progress)
         rewards["sdn"] = rewards[f"sdn_seed{chosen_seed}"]
-        timed("evaluation", t0)
+        timed("evaluation_and_stability", t0)
 
         rows = score_restarts(config, demos, checkpoints, histories, rewards, chosen_seed)
         controllers = {name: ControllerScore(float(rewards[name].mean()),
@@ -374,12 +415,6 @@ def run_pendulum_pipeline(out, config: PendulumPipelineConfig | None = None,
         chosen_policy = Policy(work / "sdn.npz")
         chosen_row = next(r for r in rows if r.chosen)
 
-        t0 = time.perf_counter()
-        stability = analyse_and_write(
-            chosen_policy, work / "stability", "sdn.npz",
-            teacher_gains=(config.teacher.balance_kp, config.teacher.balance_kd),
-            swing_up_episodes=config.stability_episodes, seed=config.seed, progress=progress)
-        timed("stability", t0)
 
         grid_agreement = figures_stage(work, chosen_policy, chosen_row, histories, config)
         t0 = time.perf_counter()
@@ -389,7 +424,9 @@ def run_pendulum_pipeline(out, config: PendulumPipelineConfig | None = None,
         result = PendulumResult(
             checkpoint="sdn.npz", chosen_seed=chosen_seed, controllers=controllers,
             sdn_seeds=rows, learned_modes=learned_laws(chosen_policy, chosen_row.matching, config),
-            targets=targets(controllers, rows), demonstrations=demonstration_summary(demos),
+            targets=targets(controllers, rows,
+                            float(rewards["teacher"][:restart_episodes(config)].mean())),
+            demonstrations=demonstration_summary(demos),
             stability={**stability_summary(stability), "grid_mode_agreement": grid_agreement},
             config=config_to_dict(config), timings=timings, provenance=provenance())
         write_json(work / "metrics.json", result.to_dict())

@@ -51,7 +51,10 @@ def pendulum_report(result, config) -> str:
         lines.append(f"| {r['mode']} | {r['teacher_mode']} | {r['kp']:.3f} | {r['kd']:.3f} | "
                      f"{r['noise']:.3f} | {r['teacher_kp']} | {r['teacher_kd']} | "
                      f"{r['teacher_noise']:.3f} |")
+    restart_episodes = min(config.restart_eval_episodes, config.eval_episodes)
     lines += ["", "## Every restart", "",
+              f"Mean reward over the first {restart_episodes} of the evaluation episodes (the "
+              f"teacher's over the same: {t['teacher_restart_reward']:.3f}).", "",
               "| seed | mean reward | mode agreement | gain error | training NLL | seconds | "
               "chosen |", "|---|---|---|---|---|---|---|"]
     for r in m["sdn_seeds"]:
@@ -66,7 +69,7 @@ def pendulum_report(result, config) -> str:
               f"- teacher at least as good as the paper's (−0.812): "
               f"{'met' if t['teacher_at_least_paper'] else 'NOT met'} "
               f"({c['teacher']['mean_reward']:.3f})",
-              f"- restarts within 3% of the teacher's reward, agreement ≥ 95% and gain error ≤ 10%:"
+              f"- restarts within 3% of the teacher's reward (same episodes), agreement ≥ 95% and gain error ≤ 10%:"
               f" {t['seeds_meeting_all']} of {t['seeds_total']} (target: 9 of 10); within 3% "
               f"reward alone: {t['seeds_within_3pct_reward']}",
               f"- chosen SDN beats the FC baseline: {'yes' if t['chosen_sdn_beats_fc'] else 'no'}",
