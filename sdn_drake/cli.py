@@ -101,6 +101,8 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--workers", type=_positive_int, default=None,
                    help="parallel worker processes (default: min(2, cores))")
     w.add_argument("--epochs", type=_positive_int, default=60, help="epochs per run")
+    w.add_argument("--inits", nargs="+", choices=["goals", "random"], default=["goals", "random"],
+                   help="initialisations to sweep (default both)")
     w.add_argument("--no-progress", action="store_true", help="hide progress bars")
     i = sub.add_parser("identify", help="identify a hybrid PID controller from your own "
                        "demonstrations (.npz or .csv)")
@@ -223,7 +225,7 @@ def _run(args) -> int:
         from sdn_drake.tasks.sweep import run_inspection_sweep
 
         run_inspection_sweep(args.out, args.repeats, args.workers, args.epochs,
-                             progress=not args.no_progress)
+                             progress=not args.no_progress, inits=tuple(args.inits))
         print(f"summary: {args.out / 'sweep.md'}")
     elif args.command == "analyse":
         from sdn_drake.tasks.stability import analyse_to_folder

@@ -34,9 +34,13 @@ def test_sweep_resumes_without_redoing_finished_runs(quick_inspection_run, tmp_p
     data = out / "inspection_demonstrations.npz"
     summary = run_inspection_sweep(tmp_path, repeats=1, workers=1, epochs=1, data_path=data,
                                    batch_sizes=(16,), progress=False)
-    assert len(summary["settings"]) == 4
+    assert len(summary["settings"]) == 8          # 2 inits x anneal x regulariser
+    assert {row["init"] for row in summary["settings"]} == {"goals", "random"}
+    assert {(e["init"], e["axis"]) for e in summary["effects"]} == {
+        (init, axis) for init in ("goals", "random") for axis in ("anneal", "regulariser")}
+    assert "Do annealing and the regulariser matter?" in (tmp_path / "sweep.md").read_text()
     runs = sorted((tmp_path / "runs").glob("*.json"))
-    assert len(runs) == 4
+    assert len(runs) == 8
     stamps = {p.name: p.stat().st_mtime_ns for p in runs}
     runs[0].unlink()                      # as if the sweep had been killed before this run
     run_inspection_sweep(tmp_path, repeats=1, workers=1, epochs=1, data_path=data,
@@ -53,7 +57,8 @@ def test_sweep_resume_redoes_corrupt_runs_and_refuses_other_settings(quick_inspe
                                                                    tmp_path, capsys):
     out, _ = quick_inspection_run
     data = out / "inspection_demonstrations.npz"
-    options = dict(repeats=1, workers=1, data_path=data, batch_sizes=(32,), progress=False)
+    options = dict(repeats=1, workers=1, data_path=data, batch_sizes=(32,), progress=False,
+                   inits=("random",))
     run_inspection_sweep(tmp_path, epochs=1, **options)
     runs = sorted((tmp_path / "runs").glob("*.json"))
     runs[1].write_text('{"setting": ')                       # a run file cut short
@@ -62,3 +67,5 @@ def test_sweep_resume_redoes_corrupt_runs_and_refuses_other_settings(quick_inspe
     assert json.loads(runs[1].read_text())["epochs"] == 1
     with pytest.raises(SweepError, match="other settings"):
         run_inspection_sweep(tmp_path, epochs=2, **options)
+    with pytest.raises(SweepError, match="inits must be some of"):
+        run_inspection_sweep(tmp_path, epochs=1, **(options | {"inits": ("kmeans",)}))

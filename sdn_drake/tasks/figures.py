@@ -289,22 +289,28 @@ def lid_and_mode_figure(path, demonstration, closed_loop, sdn, opened_deg: float
 # ------------------------------------------------------------------------------ sweep
 def sweep_kde_figure(path, groups: dict[str, list[dict]], kde_grid, log_kde):
     """The paper's Figure 3: density of log per-frame RMSE per setting, one panel per batch
-    size."""
+    size (columns) and initialisation (rows)."""
     batches = sorted({results[0]["setting"]["batch_size"] for results in groups.values()})
-    fig = Figure(figsize=(4 * max(len(batches), 1), 3.5), constrained_layout=True)
-    axes = np.atleast_1d(fig.subplots(1, max(len(batches), 1), sharey=True))
-    for ax, batch in zip(axes, batches):
-        for name, results in groups.items():
-            if results[0]["setting"]["batch_size"] != batch:
-                continue
-            values = np.log10(np.concatenate([r["rmse_deg_per_frame"] for r in results]) + 1e-3)
-            ax.plot(kde_grid, log_kde(values), label=name.split("_", 1)[1])
-        ax.set_title(f"batch size {batch}")
+    inits = list(dict.fromkeys(results[0]["setting"]["init"] for results in groups.values()))
+    fig = Figure(figsize=(4 * len(batches), 3.2 * len(inits)), constrained_layout=True)
+    axes = np.array(fig.subplots(len(inits), len(batches), sharex=True, sharey=True,
+                                 squeeze=False))
+    for row, init in enumerate(inits):
+        for ax, batch in zip(axes[row], batches):
+            for name, results in groups.items():
+                setting = results[0]["setting"]
+                if setting["batch_size"] != batch or setting["init"] != init:
+                    continue
+                values = np.log10(np.concatenate([r["rmse_deg_per_frame"] for r in results])
+                                  + 1e-3)
+                ax.plot(kde_grid, log_kde(values), label=name.split("_", 2)[2])
+            ax.set_title(f"{init} start, batch size {batch}")
+            ax.set_yscale("log")
+            ax.set_ylim(1e-4, 10)
+        axes[row, 0].set_ylabel("density (log scale)")
+    for ax in axes[-1]:
         ax.set_xlabel("log10(per-frame RMSE in deg + 0.001)")
-        ax.set_yscale("log")
-        ax.set_ylim(1e-4, 10)
-    axes[0].set_ylabel("density (log scale)")
-    axes[0].legend(fontsize=7)
+    axes[0, 0].legend(fontsize=7)
     _save(fig, path)
 
 

@@ -374,13 +374,28 @@ def _pct(x):
     return "–" if x is None else f"{x:.1%}"
 
 
-def sweep_report(rows: list[dict]) -> str:
-    """sweep.md from the sweep's summary rows."""
-    lines = ["# Ablation: batch size × temperature annealing × cross-entropy regulariser", "",
+def sweep_report(rows: list[dict], effects: list[dict]) -> str:
+    """sweep.md from the sweep's summary rows and its per-axis effects."""
+    lines = ["# Ablation: initialisation × batch size × temperature annealing × cross-entropy "
+             "regulariser", "",
+             "`goals`: the label-free implied-goal start of the pipelines; `random`: goals at "
+             "random demonstrated positions. RMSE is over the held-out half of the frames.", "",
              "| setting | runs | median RMSE (deg) | mean RMSE (deg) | runs recovering all goals "
              "| s per run |", "|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['setting']} | {r['runs']} | {r['rmse_deg_median']:.3f} | "
                      f"{r['rmse_deg_mean']:.3f} | {r['all_goals_recovered']} | "
                      f"{r['seconds_mean']:.0f} |")
+    if effects:
+        lines += ["", "## Do annealing and the regulariser matter?", "",
+                  "Per initialisation, runs with and without each, pooled over the other axes; "
+                  "p is a two-sided Mann–Whitney U test of the run RMSEs.", "",
+                  "| init | axis | median RMSE with / without (deg) | all goals with / without "
+                  "| runs with / without | p |", "|---|---|---|---|---|---|"]
+        for e in effects:
+            p = "–" if e["mann_whitney_p"] is None else f"{e['mann_whitney_p']:.3g}"
+            lines.append(f"| {e['init']} | {e['axis']} | {e['median_rmse_deg_with']:.3f} / "
+                         f"{e['median_rmse_deg_without']:.3f} | "
+                         f"{e['all_goals_share_with']:.0%} / {e['all_goals_share_without']:.0%} | "
+                         f"{e['runs_with']} / {e['runs_without']} | {p} |")
     return "\n".join(lines) + "\n"

@@ -1,4 +1,10 @@
-"""The ablation of the paper's Figure 3: batch size x temperature annealing x regulariser.
+"""The ablation of the paper's Figure 3: initialisation x batch size x temperature annealing x
+regulariser.
+
+The initialisation axis is ours: the label-free implied-goal start (``"goals"``, what the
+pipelines use) already keeps every mode in use, which is what annealing and the regulariser
+are for, so the paper's question is asked again from a random start (``"random"``: goals at
+random demonstrated positions).
 
 ``run_inspection_sweep(out, repeats, workers)`` trains an image SDN for every setting and repeat
 in worker processes. Each finished run writes one JSON file under ``out/runs/`` (atomically), so a
@@ -12,6 +18,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+from scipy.stats import mannwhitneyu
 
 from sdn_drake.config import config_from_dict
 from sdn_drake.demonstrations import Demonstrations
@@ -27,6 +34,8 @@ from sdn_drake.tasks.inspection import (goals_recovered, inspection_sdn_config,
                                         per_frame_rmse_deg, record_tour)
 
 BATCH_SIZES = (4, 8, 16, 32)
+INITS = {"goals": "implied_goals", "random": "random"}
+"""The initialisation axis: its name in the sweep -> SdnConfig.init."""
 RUN_FIELDS = ("setting", "seed", "epochs", "rmse_deg_per_frame", "rmse_deg", "goals_recovered",
               "num_goals", "seconds")
 
@@ -35,12 +44,15 @@ class SweepError(ValueError):
     """A sweep folder that cannot be resumed as asked, with the reason."""
 
 
-def settings(batch_sizes=BATCH_SIZES):
-    """Every (batch size, anneal, regulariser) combination, with a file-safe name."""
-    for batch, anneal, regulariser in itertools.product(batch_sizes, (True, False),
-                                                        (True, False)):
-        name = f"b{batch}_{'anneal' if anneal else 'fixed'}_{'ce' if regulariser else 'noce'}"
-        yield name, {"batch_size": batch, "anneal": anneal, "regulariser": regulariser}
+def settings(batch_sizes=BATCH_SIZES, inits=tuple(INITS)):
+    """Every (initialisation, batch size, anneal, regulariser) combination, with a file-safe
+    name."""
+    for init, batch, anneal, regulariser in itertools.product(inits, batch_sizes, (True, False),
+                                                              (True, False)):
+        name = (f"{init}_b{batch}_{'anneal' if anneal else 'fixed'}_"
+                f"{'ce' if regulariser else 'noce'}")
+        yield name, {"init": init, "batch_size": batch, "anneal": anneal,
+                     "regulariser": regulariser}
 
 
 def _run_job(data_path: str, out_path: str, setting: dict, seed: int, epochs: int):
@@ -52,7 +64,7 @@ def _run_job(data_path: str, out_path: str, setting: dict, seed: int, epochs: in
     config = inspection_sdn_config(
         num_modes=len(goals), epochs=epochs, batch_size=setting["batch_size"],
         temperature=TemperatureSchedule(1.0, 0.1, anneal=setting["anneal"]),
-        regulariser_weight=1.0 if setting["regulariser"] else 0.0)
+        regulariser_weight=1.0 if setting["regulariser"] else 0.0, init=INITS[setting["init"]])
     encoder = ImageEncoderSpec()
     model, history = train_sdn(demos.select(slice(0, half)), family, encoder, config, seed)
     test = demos.select(slice(half, None))
@@ -85,9 +97,14 @@ def _finished(path: Path, epochs: int) -> bool:
 
 
 def run_inspection_sweep(out, repeats: int = 10, workers: int | None = None, epochs: int = 60,
-                         data_path=None, batch_sizes=BATCH_SIZES, progress: bool = True) -> dict:
+                         data_path=None, batch_sizes=BATCH_SIZES, progress: bool = True,
+                         inits=tuple(INITS)) -> dict:
     """Runs (or resumes) the sweep and writes its summary. ``data_path``: an inspection dataset
-    (default: ``out/inspection_demonstrations.npz``, recorded once if missing)."""
+    (default: ``out/inspection_demonstrations.npz``, recorded once if missing); ``inits``: the
+    initialisations swept (names of :data:`INITS`)."""
+    unknown = [init for init in inits if init not in INITS]
+    if unknown or not inits:
+        raise SweepError(f"inits must be some of {list(INITS)}, got {list(inits)}")
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise SweepError(f"{out}: exists and is not a folder")
@@ -99,14 +116,15 @@ def run_inspection_sweep(out, repeats: int = 10, workers: int | None = None, epo
             spec = DEFAULT_INSPECTION
             record_tour(spec, spec.tours, {})[0].save(data_path)
     manifest = out / "sweep_settings.json"
-    wanted = {"epochs": epochs, "dataset": str(Path(data_path).resolve())}
+    wanted = {"epochs": epochs, "dataset": str(Path(data_path).resolve()),
+              "axes": ["init", "batch_size", "anneal", "regulariser"]}
     if manifest.is_file() and json.loads(manifest.read_text()) != wanted:
         raise SweepError(f"{out} holds a sweep with other settings "
                          f"({json.loads(manifest.read_text())}); this one asks for {wanted}. "
                          "Resume with those settings or use a new --out")
     write_json(manifest, wanted)
     todo = [(str(runs / f"{name}_r{r}.json"), setting, r)
-            for name, setting in settings(batch_sizes) for r in range(repeats)
+            for name, setting in settings(batch_sizes, inits) for r in range(repeats)
             if not _finished(runs / f"{name}_r{r}.json", epochs)]
     for _ in run_jobs(_run_job, [(str(data_path), path, setting, seed, epochs)
                                  for path, setting, seed in todo],
@@ -137,7 +155,9 @@ def summarise_sweep(out) -> dict:
         except json.JSONDecodeError:
             continue
         groups.setdefault(path.stem.rsplit("_r", 1)[0], []).append(result)
-    order = sorted(groups, key=lambda name: (groups[name][0]["setting"]["batch_size"],
+    axis_order = list(INITS)
+    order = sorted(groups, key=lambda name: (axis_order.index(groups[name][0]["setting"]["init"]),
+                                             groups[name][0]["setting"]["batch_size"],
                                              not groups[name][0]["setting"]["anneal"],
                                              not groups[name][0]["setting"]["regulariser"]))
     groups = {name: groups[name] for name in order}
@@ -149,9 +169,38 @@ def summarise_sweep(out) -> dict:
                      "all_goals_recovered": int(sum(r["goals_recovered"] == r["num_goals"]
                                                    for r in results)),
                      "seconds_mean": float(np.mean([r["seconds"] for r in results]))})
-    summary = {"settings": rows}
+    summary = {"settings": rows, "effects": axis_effects(groups)}
     write_json(out / "sweep.json", summary)
-    write_text(out / "sweep.md", reports.sweep_report(rows))
+    write_text(out / "sweep.md", reports.sweep_report(rows, summary["effects"]))
     if groups:
         figures.sweep_kde_figure(out / "rmse_kde.png", groups, KDE_GRID, log_kde)
     return summary
+
+
+def axis_effects(groups: dict[str, list[dict]]) -> list[dict]:
+    """For each initialisation, whether annealing and the regulariser change the runs' RMSE:
+    the median run RMSE (deg) with and without each, pooled over the other axes, the share of
+    runs recovering every goal, and a two-sided Mann-Whitney U test of the difference (p)."""
+    effects = []
+    results = [r for runs in groups.values() for r in runs]
+    for init in INITS:
+        runs = [r for r in results if r["setting"]["init"] == init]
+        for axis in ("anneal", "regulariser"):
+            on = [r for r in runs if r["setting"][axis]]
+            off = [r for r in runs if not r["setting"][axis]]
+            if not on or not off:
+                continue
+            rmse_on = [r["rmse_deg"] for r in on]
+            rmse_off = [r["rmse_deg"] for r in off]
+            p = (float(mannwhitneyu(rmse_on, rmse_off).pvalue)
+                 if len(on) > 1 and len(off) > 1 else None)
+            effects.append({
+                "init": init, "axis": axis, "runs_with": len(on), "runs_without": len(off),
+                "median_rmse_deg_with": float(np.median(rmse_on)),
+                "median_rmse_deg_without": float(np.median(rmse_off)),
+                "all_goals_share_with": float(np.mean([r["goals_recovered"] == r["num_goals"]
+                                                       for r in on])),
+                "all_goals_share_without": float(np.mean([r["goals_recovered"] == r["num_goals"]
+                                                          for r in off])),
+                "mann_whitney_p": p})
+    return effects
