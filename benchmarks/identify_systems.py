@@ -32,13 +32,15 @@ from sdn_drake.models.training import SdnConfig
 from sdn_drake.pendulum import GYM_PENDULUM
 from sdn_drake.systems import PendulumEnergyTeacher, SdnController
 from sdn_drake.systems.teacher import EnergyTeacherGains
+from sdn_drake.tasks.execution import ExecutionConfig
 from sdn_drake.tasks.identify import IdentifyConfig, run_identify
 from sdn_drake.tasks.inspection import (goals_recovered, inspection_sdn_config,
                                         per_frame_rmse_deg, record_tour)
 
 
 def config(args) -> IdentifyConfig:
-    return IdentifyConfig(seed=0, restarts=args.restarts, workers=args.workers,
+    return IdentifyConfig(seed=0, restarts=args.restarts,
+                          execution=ExecutionConfig(workers=args.workers),
                           sdn=SdnConfig(epochs=args.epochs),
                           selection=ModeSelectionConfig(max_modes=6, restarts=args.search_restarts,
                                                         epochs=args.search_epochs))
@@ -95,7 +97,7 @@ def bench_inspection(args, out: Path) -> dict:
     demos, _ = record_tour(spec, args.inspection_tours, {"seed": 0})
     goals = inspection_goals(spec)
     epochs = args.inspection_epochs
-    settings = IdentifyConfig(restarts=2, workers=args.workers,
+    settings = IdentifyConfig(restarts=2, execution=ExecutionConfig(workers=args.workers),
                               sdn=inspection_sdn_config(epochs=epochs),
                               selection=ModeSelectionConfig(max_modes=7, restarts=1,
                                                             epochs=epochs))

@@ -2,7 +2,7 @@
 
 Each pipeline command writes one output folder (replaced atomically, never a folder you made)
 and takes its settings from ``--config FILE.yaml`` (``--print-config`` prints the defaults as
-such a file) with ``--seed``/``--seeds``/``--workers``/``--quick`` on top.
+such a file) with ``--seed``/``--seeds``/``--workers``/``--executor``/``--quick`` on top.
 """
 
 import argparse
@@ -17,6 +17,7 @@ from sdn_drake.config import ConfigError, dump_config, load_config
 from sdn_drake.demonstrations import DemonstrationError
 from sdn_drake.diagrams.plant import PlantModelError
 from sdn_drake.files import OutputFolderError
+from sdn_drake.tasks.execution import ExecutionConfig
 
 USER_ERRORS = (CheckpointError, ConfigError, DemonstrationError, OutputFolderError,
                PlantModelError)
@@ -58,6 +59,20 @@ def _seed(text: str) -> int:
     return value
 
 
+def _execution_options(p: argparse.ArgumentParser):
+    """--workers, --executor and --ray-address (the ``execution`` settings)."""
+    p.add_argument("--workers", type=_positive_int, default=None,
+                   help="parallel worker processes on this machine, or CPUs of the Ray "
+                   "instance started without --ray-address (default: min(2, cores))")
+    p.add_argument("--executor", choices=["local", "ray"], default=None,
+                   help="run the jobs (restarts, evaluations, sweep runs) in local processes "
+                   "(default) or as Ray tasks (needs `pip install sdn-drake[ray]`); the same "
+                   "numbers either way")
+    p.add_argument("--ray-address", metavar="ADDRESS", default=None,
+                   help="with --executor ray: the cluster to run on (host:port, or 'auto'); "
+                   "default: a Ray instance on this machine, stopped after each stage")
+
+
 def _pipeline_options(p: argparse.ArgumentParser, restarts: str):
     p.add_argument("--out", type=Path, help="output folder: new, or one sdn-drake wrote "
                    "(replaced atomically)")
@@ -68,8 +83,7 @@ def _pipeline_options(p: argparse.ArgumentParser, restarts: str):
     p.add_argument("--seeds", type=_positive_int, default=None,
                    help=f"number of SDN restarts ({restarts})")
     p.add_argument("--seed", type=_seed, default=None, help="base seed (default 0)")
-    p.add_argument("--workers", type=_positive_int, default=None,
-                   help="parallel worker processes (default: min(2, cores))")
+    _execution_options(p)
     p.add_argument("--quick", action="store_true",
                    help="small settings for CI and tests (a smoke test, not an identification)")
     p.add_argument("--force", action="store_true",
@@ -98,8 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--out", type=Path, required=True,
                    help="sweep folder (reused to resume after a stop)")
     w.add_argument("--repeats", type=_positive_int, default=10, help="runs per setting")
-    w.add_argument("--workers", type=_positive_int, default=None,
-                   help="parallel worker processes (default: min(2, cores))")
+    _execution_options(w)
     w.add_argument("--epochs", type=_positive_int, default=60, help="epochs per run")
     w.add_argument("--no-progress", action="store_true", help="hide progress bars")
     i = sub.add_parser("identify", help="identify a hybrid PID controller from your own "
@@ -123,8 +136,7 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--seed", type=_seed, default=None, help="base seed (default 0)")
     i.add_argument("--restarts", type=_positive_int, default=None,
                    help="final fits, the one of lowest NLL kept (default 5)")
-    i.add_argument("--workers", type=_positive_int, default=None,
-                   help="parallel worker processes (default: min(2, cores))")
+    _execution_options(i)
     i.add_argument("--quick", action="store_true",
                    help="small settings for CI and tests (a smoke test, not an identification)")
     i.add_argument("--force", action="store_true",
@@ -143,14 +155,27 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _execution(args, execution: ExecutionConfig) -> ExecutionConfig:
+    """``execution`` with --workers, --executor and --ray-address on top, validated."""
+    for option in ("workers", "executor", "ray_address"):
+        if getattr(args, option) is not None:
+            setattr(execution, option, getattr(args, option))
+    try:
+        execution.validate()
+    except ValueError as err:
+        raise ConfigError(f"execution: {err}") from err
+    return execution
+
+
 def _pipeline_config(config_class, args):
     """The config from --config (or the defaults, or --quick's), then the shared options."""
     config = load_config(config_class, args.config) if args.config else (
         config_class.quick() if args.quick else config_class())
-    for option, name in (("seed", "seed"), ("seeds", "num_seeds"), ("workers", "workers")):
+    for option, name in (("seed", "seed"), ("seeds", "num_seeds")):
         if getattr(args, option) is not None:
             setattr(config, name, getattr(args, option))
     config.validate()
+    _execution(args, config.execution)
     return config
 
 
@@ -161,14 +186,14 @@ def _identify(args):
 
     config = load_config(IdentifyConfig, args.config) if args.config else (
         IdentifyConfig.quick() if args.quick else IdentifyConfig())
-    for option, name in (("seed", "seed"), ("restarts", "restarts"), ("workers", "workers"),
-                         ("modes", "modes")):
+    for option, name in (("seed", "seed"), ("restarts", "restarts"), ("modes", "modes")):
         if getattr(args, option) is not None:
             setattr(config, name, getattr(args, option))
     try:
         config.validate()
     except ValueError as err:
         raise ConfigError(f"--modes/--config: {err}") from err
+    _execution(args, config.execution)
     if args.print_config:
         print(dump_config(config), end="")
         return
@@ -222,8 +247,8 @@ def _run(args) -> int:
     elif args.command == "sweep":
         from sdn_drake.tasks.sweep import run_inspection_sweep
 
-        run_inspection_sweep(args.out, args.repeats, args.workers, args.epochs,
-                             progress=not args.no_progress)
+        run_inspection_sweep(args.out, args.repeats, _execution(args, ExecutionConfig()),
+                             args.epochs, progress=not args.no_progress)
         print(f"summary: {args.out / 'sweep.md'}")
     elif args.command == "analyse":
         from sdn_drake.tasks.stability import analyse_to_folder

@@ -19,6 +19,7 @@ from sdn_drake.models.selection import (ModeCount, ModeSelectionConfig, choose_n
                                         drop_unused_modes, split_episodes)
 from sdn_drake.models.training import SdnConfig, TrainingData, train_sdn
 from sdn_drake.systems import SdnController
+from sdn_drake.tasks.execution import ExecutionConfig
 from sdn_drake.tasks.identify import IdentifyConfig
 
 
@@ -71,8 +72,8 @@ def test_auto_finds_five_goals_of_a_tour_that_hands_over_before_arriving(tmp_pat
     demonstrator's trajectories on the plant."""
     system = testing_systems.rotor_tour()
     demos = testing_systems.demonstrations(system, 2500, seed=0)
-    config = IdentifyConfig(restarts=1, workers=1, sdn=SdnConfig(epochs=60),
-                            selection=_search(6))
+    config = IdentifyConfig(restarts=1, execution=ExecutionConfig(workers=1),
+                            sdn=SdnConfig(epochs=60), selection=_search(6))
     result = sdn_drake.identify(demos, system.family, modes="auto", out=tmp_path / "out",
                                 plant=system.model, config=config)
     assert result.num_modes == 5

@@ -2,6 +2,7 @@ import json
 
 import pytest
 
+from sdn_drake.tasks.execution import ExecutionConfig
 from sdn_drake.tasks.inspection import InspectionPipelineConfig, run_inspection_pipeline
 from sdn_drake.tasks.sweep import SweepError, run_inspection_sweep
 
@@ -9,8 +10,8 @@ from sdn_drake.tasks.sweep import SweepError, run_inspection_sweep
 @pytest.fixture(scope="module")
 def quick_inspection_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("inspection") / "run"
-    metrics = run_inspection_pipeline(out, InspectionPipelineConfig.quick(workers=1),
-                                      progress=False)
+    metrics = run_inspection_pipeline(
+        out, InspectionPipelineConfig.quick(execution=ExecutionConfig(workers=1)), progress=False)
     return out, metrics
 
 
@@ -32,15 +33,15 @@ def test_quick_inspection_pipeline_writes_its_report(quick_inspection_run):
 def test_sweep_resumes_without_redoing_finished_runs(quick_inspection_run, tmp_path):
     out, _ = quick_inspection_run
     data = out / "inspection_demonstrations.npz"
-    summary = run_inspection_sweep(tmp_path, repeats=1, workers=1, epochs=1, data_path=data,
-                                   batch_sizes=(16,), progress=False)
+    summary = run_inspection_sweep(tmp_path, repeats=1, execution=ExecutionConfig(workers=1),
+                                   epochs=1, data_path=data, batch_sizes=(16,), progress=False)
     assert len(summary["settings"]) == 4
     runs = sorted((tmp_path / "runs").glob("*.json"))
     assert len(runs) == 4
     stamps = {p.name: p.stat().st_mtime_ns for p in runs}
     runs[0].unlink()                      # as if the sweep had been killed before this run
-    run_inspection_sweep(tmp_path, repeats=1, workers=1, epochs=1, data_path=data,
-                         batch_sizes=(16,), progress=False)
+    run_inspection_sweep(tmp_path, repeats=1, execution=ExecutionConfig(workers=1), epochs=1,
+                         data_path=data, batch_sizes=(16,), progress=False)
     for p in sorted((tmp_path / "runs").glob("*.json")):
         if p.name != runs[0].name:
             assert p.stat().st_mtime_ns == stamps[p.name]
@@ -53,7 +54,8 @@ def test_sweep_resume_redoes_corrupt_runs_and_refuses_other_settings(quick_inspe
                                                                    tmp_path, capsys):
     out, _ = quick_inspection_run
     data = out / "inspection_demonstrations.npz"
-    options = dict(repeats=1, workers=1, data_path=data, batch_sizes=(32,), progress=False)
+    options = dict(repeats=1, execution=ExecutionConfig(workers=1), data_path=data,
+                   batch_sizes=(32,), progress=False)
     run_inspection_sweep(tmp_path, epochs=1, **options)
     runs = sorted((tmp_path / "runs").glob("*.json"))
     runs[1].write_text('{"setting": ')                       # a run file cut short

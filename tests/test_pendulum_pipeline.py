@@ -4,6 +4,7 @@ from importlib.metadata import version
 import pytest
 
 import sdn_drake
+from sdn_drake.tasks.execution import ExecutionConfig
 from sdn_drake.tasks.pendulum import PendulumPipelineConfig, run_pendulum_pipeline
 
 
@@ -28,8 +29,9 @@ def test_quick_pipeline_writes_its_report(quick_pendulum_run):
 @pytest.mark.slow
 def test_same_seed_gives_identical_metrics(quick_pendulum_run, tmp_path):
     _, first = quick_pendulum_run
-    second = run_pendulum_pipeline(tmp_path / "again", PendulumPipelineConfig.quick(workers=2),
-                                   progress=False)
+    second = run_pendulum_pipeline(
+        tmp_path / "again", PendulumPipelineConfig.quick(execution=ExecutionConfig(workers=2)),
+        progress=False)
     # Equal to 1e-9 relative. Two processes training the same restart were measured to differ
     # by up to ~1e-12 in the weights (torch CPU kernels; not MKL's reproducibility mode, not
     # Python's hash seed), and short closed loops carry that through; no reported digit shows it.
@@ -64,8 +66,8 @@ def test_failed_run_leaves_previous_output_untouched(quick_pendulum_run, tmp_pat
 
     monkeypatch.setattr(task, "figures_stage", explode)
     with pytest.raises(RuntimeError, match="simulated"):
-        run_pendulum_pipeline(out, PendulumPipelineConfig.quick(workers=1, num_seeds=1),
-                              progress=False)
+        run_pendulum_pipeline(out, PendulumPipelineConfig.quick(
+            execution=ExecutionConfig(workers=1), num_seeds=1), progress=False)
     assert (out / "metrics.json").read_text() == before
     assert not [p for p in out.parent.iterdir() if ".partial-" in p.name]
 

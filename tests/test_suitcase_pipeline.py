@@ -9,6 +9,7 @@ from sdn_drake.diagrams.suitcase import DEFAULT_SUITCASE, build_suitcase_diagram
 from sdn_drake.models.initialisation import applicable_strategy
 from sdn_drake.policy import Policy
 from sdn_drake.systems import LawPolicyController, SdnController, controller_for
+from sdn_drake.tasks.execution import ExecutionConfig
 from sdn_drake.tasks.suitcase import (SuitcasePipelineConfig, match_modes, restart_spread_deg,
                                       run_suitcase_pipeline)
 
@@ -16,7 +17,8 @@ from sdn_drake.tasks.suitcase import (SuitcasePipelineConfig, match_modes, resta
 @pytest.fixture(scope="module")
 def quick_suitcase_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("suitcase") / "run"
-    result = run_suitcase_pipeline(out, SuitcasePipelineConfig.quick(workers=1), progress=False)
+    result = run_suitcase_pipeline(
+        out, SuitcasePipelineConfig.quick(execution=ExecutionConfig(workers=1)), progress=False)
     return out, result
 
 

@@ -1,69 +1,18 @@
-"""Pipeline plumbing: training jobs, worker processes that stop when told, and every output's
-provenance."""
+"""Pipeline plumbing: training jobs (run by :mod:`sdn_drake.tasks.execution`) and every
+output's provenance."""
 
-import multiprocessing
-import os
 import platform
 import subprocess
-import threading
-import time
-from concurrent.futures import ProcessPoolExecutor
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
-from typing import Callable, Iterable
-
-from tqdm import tqdm
+from typing import Callable
 
 from sdn_drake.config import config_to_dict
 from sdn_drake.demonstrations import Demonstrations
 from sdn_drake.laws import PidLawFamily
 from sdn_drake.models.io import save_model
 from sdn_drake.models.training import train_baseline, train_sdn
-
-
-def default_workers() -> int:
-    return max(1, min(2, os.cpu_count() or 1))
-
-
-def _exit_with_parent(parent: int):
-    while True:
-        time.sleep(1.0)
-        if os.getppid() != parent:
-            os._exit(1)
-
-
-def _init_worker(parent: int):
-    """One torch thread per worker, and an exit as soon as the parent process ``parent`` is
-    gone (after a SIGKILL, say, even one before this worker finished starting), so that no
-    worker outlives the command."""
-    import torch  # workers train with one thread each; the parent may never need torch
-    torch.set_num_threads(1)
-    threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True).start()
-
-
-def run_jobs(function: Callable, jobs: Iterable[tuple], workers: int,
-             progress: str | None = None, unit: str = "job"):
-    """Yields ``function(*job)`` for every job, in the order of ``jobs``, computed in
-    ``workers`` spawned processes (one torch thread each).
-
-    On any exception in a job, KeyboardInterrupt or SystemExit, the queued jobs are cancelled
-    and the workers are terminated before the exception propagates, so that a stopped pipeline
-    leaves no process behind.
-    """
-    jobs = list(jobs)
-    pool = ProcessPoolExecutor(max_workers=workers,
-                               mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_init_worker, initargs=(os.getpid(),))
-    try:
-        futures = [pool.submit(function, *job) for job in jobs]
-        for future in tqdm(futures, desc=progress, disable=progress is None, unit=unit):
-            yield future.result()
-    except BaseException:
-        for process in list(getattr(pool, "_processes", {}).values()):
-            process.terminate()
-        pool.shutdown(wait=False, cancel_futures=True)
-        raise
-    pool.shutdown(wait=True)
+from sdn_drake.tasks.execution import run_jobs
 
 
 def train_and_save(model: str, demos: Demonstrations, family: PidLawFamily, config, seed: int,
@@ -85,7 +34,8 @@ def train_and_save(model: str, demos: Demonstrations, family: PidLawFamily, conf
 def train_stage(job: Callable, config, data_path: Path, checkpoints: Path, progress: bool,
                 baselines=("cnn", "mdn")) -> dict:
     """SDN restarts (seeds seed, seed + 1, ...) and the baselines, each by ``job(kind,
-    data_path, seed, config, out_path)`` in worker processes; histories by (kind, seed)."""
+    data_path, seed, config, out_path)`` as ``config.execution`` says; histories by (kind,
+    seed)."""
     checkpoints.mkdir()
     jobs = [("sdn", config.seed + i, checkpoints / f"sdn_seed{config.seed + i}.npz")
             for i in range(config.num_seeds)]
@@ -93,7 +43,7 @@ def train_stage(job: Callable, config, data_path: Path, checkpoints: Path, progr
     histories = {}
     for kind, seed, history in run_jobs(
             job, [(kind, str(data_path), seed, config, str(path)) for kind, seed, path in jobs],
-            config.workers, "training" if progress else None, unit="model"):
+            config.execution, "training" if progress else None, unit="model"):
         histories[(kind, seed)] = history
     return histories
 

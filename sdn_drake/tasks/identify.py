@@ -32,7 +32,8 @@ from sdn_drake.models.training import (SdnConfig, TrainingData, mean_negative_lo
                                        train_sdn)
 from sdn_drake.policy import Policy
 from sdn_drake.tasks import figures
-from sdn_drake.tasks.common import default_workers, provenance, run_jobs
+from sdn_drake.tasks.common import provenance
+from sdn_drake.tasks.execution import ExecutionConfig, run_jobs
 
 
 @dataclass
@@ -51,7 +52,7 @@ class IdentifyConfig:
     sdn: SdnConfig = field(default_factory=lambda: SdnConfig(epochs=150))
     selection: ModeSelectionConfig = field(default_factory=lambda: ModeSelectionConfig(
         epochs=80))
-    workers: int = field(default_factory=default_workers)
+    execution: ExecutionConfig = field(default_factory=ExecutionConfig)
 
     def __post_init__(self):
         self.validate()
@@ -61,9 +62,8 @@ class IdentifyConfig:
         if self.modes != "auto" and not (self.modes.isdigit() and int(self.modes) >= 1):
             raise ValueError(f"modes must be 'auto' or a whole number >= 1, got "
                              f"{self.modes!r}")
-        for name in ("restarts", "workers"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.restarts < 1:
+            raise ValueError(f"restarts must be >= 1, got {self.restarts}")
         if self.seed < 0:
             raise ValueError(f"seed must be >= 0, got {self.seed}")
 
@@ -144,14 +144,14 @@ def _fit_job(demos: Demonstrations, family: PidLawFamily, encoder, config: SdnCo
 
 
 # --------------------------------------------------------------------------- stages
-def _jobs_mapper(workers: int, label: str | None):
-    """``map_jobs(function, jobs)``: in ``workers`` worker processes, or in this process for
-    one worker (no start-up cost: small problems and tests)."""
+def _jobs_mapper(execution: ExecutionConfig, label: str | None):
+    """``map_jobs(function, jobs)``: as ``execution`` says, or in this process for one local
+    worker (no start-up cost: small problems and tests)."""
     def map_jobs(function, jobs):
-        if workers == 1:
+        if execution.executor == "local" and execution.workers == 1:
             return (function(*job) for job in tqdm(list(jobs), desc=label,
                                                    disable=label is None, unit="fit"))
-        return run_jobs(function, jobs, workers, label, unit="fit")
+        return run_jobs(function, jobs, execution, label, unit="fit")
     return map_jobs
 
 
@@ -163,7 +163,7 @@ def select_stage(demos, family, encoder, config: IdentifyConfig, progress: bool
             print(f"K = {count.num_modes}: held-out NLL {count.heldout_nll:.4f}, training "
                   f"{count.train_nll:.4f} nats/sample, {count.used_modes} modes used",
                   flush=True)
-    mapper = _jobs_mapper(config.workers, None)
+    mapper = _jobs_mapper(config.execution, None)
     return select_num_modes(demos, family, encoder, config.sdn, config.selection, config.seed,
                             mapper, report)
 
@@ -181,7 +181,7 @@ def fit_stage(demos, family, encoder, config: IdentifyConfig, num_modes: int,
              str(checkpoints / f"sdn_seed{config.seed + r}.npz"))
             for r in range(config.restarts)]
     rows = []
-    for fit in _jobs_mapper(config.workers, "fits" if progress else None)(_fit_job, jobs):
+    for fit in _jobs_mapper(config.execution, "fits" if progress else None)(_fit_job, jobs):
         agreement = None
         if demos.teacher_mode is not None:
             policy = Policy(checkpoints / f"sdn_seed{fit['seed']}.npz")

@@ -32,7 +32,8 @@ from sdn_drake.policy import Policy
 from sdn_drake.systems.inspection_teacher import InspectionTeacher
 from sdn_drake.systems.learned import SdnController
 from sdn_drake.tasks import figures, reports
-from sdn_drake.tasks.common import default_workers, provenance, train_and_save, train_stage
+from sdn_drake.tasks.common import provenance, train_and_save, train_stage
+from sdn_drake.tasks.execution import ExecutionConfig
 from sdn_drake.viz import write_arm_replay, write_camera_gif, write_html_report
 
 
@@ -67,13 +68,13 @@ class InspectionPipelineConfig:
     sdn: SdnConfig = field(default_factory=inspection_sdn_config)
     baseline: BaselineConfig = field(default_factory=inspection_baseline_config)
     closed_loop_tours: float = 1.5
-    workers: int = field(default_factory=default_workers)
+    execution: ExecutionConfig = field(default_factory=ExecutionConfig)
 
     def __post_init__(self):
         self.validate()
 
     def validate(self):
-        check_seed_and_counts(self, "num_seeds", "tours", "workers")
+        check_seed_and_counts(self, "num_seeds", "tours")
         if not self.closed_loop_tours > 0:
             raise ValueError("closed_loop_tours must be > 0")
 

@@ -31,7 +31,8 @@ from sdn_drake.policy import Policy
 from sdn_drake.systems import PendulumEnergyTeacher, SdnController, controller_for
 from sdn_drake.systems.teacher import MODE_COLOURS, MODE_NAMES, EnergyTeacherGains, teacher_mode
 from sdn_drake.tasks import figures, reports
-from sdn_drake.tasks.common import default_workers, provenance, run_jobs, train_and_save
+from sdn_drake.tasks.common import provenance, train_and_save
+from sdn_drake.tasks.execution import ExecutionConfig, run_jobs
 from sdn_drake.tasks.stability import analyse_and_write, stability_summary
 from sdn_drake.viz import ModeMap, write_html_report, write_pendulum_gif, write_pendulum_replay
 
@@ -54,14 +55,14 @@ class PendulumPipelineConfig:
     encoder: StateEncoderSpec = field(default_factory=StateEncoderSpec)
     sdn: SdnConfig = field(default_factory=SdnConfig)
     baseline: BaselineConfig = field(default_factory=BaselineConfig)
-    workers: int = field(default_factory=default_workers)
+    execution: ExecutionConfig = field(default_factory=ExecutionConfig)
 
     def __post_init__(self):
         self.validate()
 
     def validate(self):
         check_seed_and_counts(self, "num_seeds", "num_samples", "demo_episode_steps",
-                              "eval_episodes", "stability_episodes", "workers")
+                              "eval_episodes", "stability_episodes")
         if not (self.action_noise >= 0 and self.demo_start_speed >= 0):
             raise ValueError("action_noise and demo_start_speed must be >= 0")
 
@@ -167,7 +168,8 @@ def record_stage(config: PendulumPipelineConfig, path: Path, progress: bool) -> 
 
 def train_stage(config: PendulumPipelineConfig, demo_path: Path, checkpoints: Path,
                 progress: bool) -> tuple[dict, dict]:
-    """SDN restarts (seeds seed, seed + 1, ...) and the baselines, in worker processes.
+    """SDN restarts (seeds seed, seed + 1, ...) and the baselines, as ``config.execution``
+    says.
     Returns (SDN histories by seed, baseline histories by name)."""
     checkpoints.mkdir()
     jobs = [("sdn", config.seed + i, checkpoints / f"sdn_seed{config.seed + i}.npz")
@@ -177,7 +179,7 @@ def train_stage(config: PendulumPipelineConfig, demo_path: Path, checkpoints: Pa
     for kind, seed, history in run_jobs(
             _train_job, [(kind, str(demo_path), seed, config, str(path))
                          for kind, seed, path in jobs],
-            config.workers, "training" if progress else None, unit="model"):
+            config.execution, "training" if progress else None, unit="model"):
         if kind == "sdn":
             histories[seed] = history
         else:
@@ -201,7 +203,7 @@ def evaluate_stage(config: PendulumPipelineConfig, checkpoints: Path, seeds: lis
     sources.update({f"sdn_seed{s}": str(checkpoints / f"sdn_seed{s}.npz") for s in seeds})
     return dict(run_jobs(_evaluate_job, [(name, source, initial_states, config.teacher)
                                          for name, source in sources.items()],
-                         config.workers, "closed-loop evaluation" if progress else None,
+                         config.execution, "closed-loop evaluation" if progress else None,
                          unit="controller"))
 
 

@@ -35,7 +35,8 @@ from sdn_drake.policy import Policy
 from sdn_drake.systems.learned import controller_for
 from sdn_drake.systems.suitcase_oracle import OracleSwitchController
 from sdn_drake.tasks import figures, reports
-from sdn_drake.tasks.common import default_workers, provenance, train_and_save, train_stage
+from sdn_drake.tasks.common import provenance, train_and_save, train_stage
+from sdn_drake.tasks.execution import ExecutionConfig
 
 NUM_MODES = 2
 """K: the paper's two controllers (under the lip, above the case). Chosen, not identified."""
@@ -87,7 +88,7 @@ class SuitcasePipelineConfig:
     baseline: BaselineConfig = field(default_factory=suitcase_baseline_config)
     trials: int = 10
     duration: float = 7.0
-    workers: int = field(default_factory=default_workers)
+    execution: ExecutionConfig = field(default_factory=ExecutionConfig)
 
     def __post_init__(self):
         self.validate()
@@ -95,7 +96,7 @@ class SuitcasePipelineConfig:
     def validate(self):
         if self.seed < 0:
             raise ValueError(f"seed must be >= 0, got {self.seed}")
-        for name in ("num_seeds", "demonstrations", "trials", "workers"):
+        for name in ("num_seeds", "demonstrations", "trials"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.action_source not in ACTION_SOURCES:

@@ -1,10 +1,13 @@
 """The ablation of the paper's Figure 3: batch size x temperature annealing x regulariser.
 
-``run_inspection_sweep(out, repeats, workers)`` trains an image SDN for every setting and repeat
-in worker processes. Each finished run writes one JSON file under ``out/runs/`` (atomically), so a
-killed sweep continues where it stopped and finished runs are never redone; a run file that does
-not parse is named and redone, and a resume with other settings (epochs, dataset) is refused. The
-summary (``sweep.json``, ``sweep.md``, ``rmse_kde.png``) is rebuilt from whatever runs exist.
+``run_inspection_sweep(out, repeats, execution)`` trains an image SDN for every setting and
+repeat, each run a job of :func:`~sdn_drake.tasks.execution.run_jobs` (local processes, or Ray
+tasks). Each finished run writes one JSON file under ``out/runs/`` (atomically), so a killed
+sweep continues where it stopped and finished runs are never redone; a run file that does not
+parse is named and redone, and a resume with other settings (epochs, dataset) is refused. The
+executor is not a setting: a sweep started locally may be resumed on Ray, and the other way
+round. The summary (``sweep.json``, ``sweep.md``, ``rmse_kde.png``) is rebuilt from whatever
+runs exist.
 """
 
 import itertools
@@ -22,7 +25,7 @@ from sdn_drake.laws import PidLawFamily
 from sdn_drake.models.switching import TemperatureSchedule
 from sdn_drake.models.training import TrainingData, predict_modes, train_sdn
 from sdn_drake.tasks import figures, reports
-from sdn_drake.tasks.common import default_workers, run_jobs
+from sdn_drake.tasks.execution import ExecutionConfig, run_jobs
 from sdn_drake.tasks.inspection import (goals_recovered, inspection_sdn_config,
                                         per_frame_rmse_deg, record_tour)
 
@@ -84,10 +87,12 @@ def _finished(path: Path, epochs: int) -> bool:
     return True
 
 
-def run_inspection_sweep(out, repeats: int = 10, workers: int | None = None, epochs: int = 60,
-                         data_path=None, batch_sizes=BATCH_SIZES, progress: bool = True) -> dict:
-    """Runs (or resumes) the sweep and writes its summary. ``data_path``: an inspection dataset
-    (default: ``out/inspection_demonstrations.npz``, recorded once if missing)."""
+def run_inspection_sweep(out, repeats: int = 10, execution: ExecutionConfig | None = None,
+                         epochs: int = 60, data_path=None, batch_sizes=BATCH_SIZES,
+                         progress: bool = True) -> dict:
+    """Runs (or resumes) the sweep and writes its summary. ``execution``: where the runs run
+    (default: local processes); ``data_path``: an inspection dataset (default:
+    ``out/inspection_demonstrations.npz``, recorded once if missing)."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise SweepError(f"{out}: exists and is not a folder")
@@ -110,7 +115,7 @@ def run_inspection_sweep(out, repeats: int = 10, workers: int | None = None, epo
             if not _finished(runs / f"{name}_r{r}.json", epochs)]
     for _ in run_jobs(_run_job, [(str(data_path), path, setting, seed, epochs)
                                  for path, setting, seed in todo],
-                      workers or default_workers(),
+                      execution or ExecutionConfig(),
                       f"sweep ({len(todo)} runs left)" if progress else None, unit="run"):
         pass
     return summarise_sweep(out)

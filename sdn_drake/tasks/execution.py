@@ -1,0 +1,179 @@
+"""Where a pipeline's jobs run: spawned processes on this machine (the default), or Ray tasks.
+
+Training restarts, closed-loop evaluations, identification fits and sweep runs are jobs: pure
+functions of their (seeded) arguments, so the executor decides where and how fast they run,
+never what they compute. Every pipeline config holds one :class:`ExecutionConfig`
+(``execution:`` in its YAML; ``--executor``, ``--ray-address`` and ``--workers`` on the command
+line), and every stage runs its jobs through :func:`run_jobs`.
+
+Ray is an optional extra (``pip install sdn-drake[ray]``); nothing here imports it unless a
+config asks for the Ray executor.
+"""
+
+import functools
+import importlib.util
+import logging
+import multiprocessing
+import os
+import pickle
+import signal
+import threading
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from typing import Callable, Iterable
+
+from tqdm import tqdm
+
+EXECUTORS = ["local", "ray"]
+
+
+def default_workers() -> int:
+    return max(1, min(2, os.cpu_count() or 1))
+
+
+@dataclass
+class ExecutionConfig:
+    """How jobs run; never changes a number.
+
+    ``executor``: "local" (``workers`` spawned processes on this machine) or "ray" (one Ray
+    task per job, one CPU each). With "ray" and no ``ray_address``, each stage starts a
+    private Ray instance of ``workers`` CPUs on this machine and stops it afterwards; with
+    ``ray_address`` (``host:port``, or "auto" for the cluster started on this machine with
+    ``ray start``) it runs on that cluster, as many jobs at once as the cluster has CPUs, and
+    leaves the cluster running. Every node must have the same sdn-drake installed, and reach
+    the output folder at the same path (a shared file system beyond one machine): jobs read
+    their inputs and write checkpoints there.
+    """
+
+    executor: str = "local"
+    workers: int = field(default_factory=default_workers)
+    ray_address: str | None = None
+
+    def __post_init__(self):
+        self.validate()
+
+    def validate(self):
+        if self.executor not in EXECUTORS:
+            raise ValueError(f"executor must be one of {EXECUTORS}, got {self.executor!r}")
+        if self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {self.workers}")
+        if self.ray_address is not None:
+            if self.executor != "ray":
+                raise ValueError(f"ray_address {self.ray_address!r} is only used with "
+                                 f"executor 'ray' (--executor ray), not {self.executor!r}")
+            if not self.ray_address.strip():
+                raise ValueError("ray_address must be host:port or 'auto', got ''")
+        if self.executor == "ray" and importlib.util.find_spec("ray") is None:
+            raise ValueError("executor 'ray' (--executor ray) needs `pip install "
+                             "sdn-drake[ray]`: ray is not installed")
+
+
+def run_jobs(function: Callable, jobs: Iterable[tuple], execution: ExecutionConfig,
+             progress: str | None = None, unit: str = "job"):
+    """Yields ``function(*job)`` for every job, in the order of ``jobs``, computed as
+    ``execution`` says (one torch thread per job).
+
+    ``function`` must be a module-level function (it is sent to other processes by name). On
+    any exception in a job, KeyboardInterrupt or SystemExit (or the CLI's ``Interrupted``), the
+    jobs not yet finished are cancelled and their processes ended before the exception
+    propagates, so that a stopped pipeline leaves no process behind.
+    """
+    backend = _ray_jobs if execution.executor == "ray" else _local_jobs
+    return backend(function, list(jobs), execution, progress, unit)
+
+
+# ----------------------------------------------------------------------- local processes
+def _exit_with_parent(parent: int):
+    while True:
+        time.sleep(1.0)
+        if os.getppid() != parent:
+            os._exit(1)
+
+
+def _init_worker(parent: int):
+    """One torch thread per worker, and an exit as soon as the parent process ``parent`` is
+    gone (after a SIGKILL, say, even one before this worker finished starting), so that no
+    worker outlives the command."""
+    import torch  # workers train with one thread each; the parent may never need torch
+    torch.set_num_threads(1)
+    threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True).start()
+
+
+def _local_jobs(function, jobs, execution, progress, unit):
+    pool = ProcessPoolExecutor(max_workers=execution.workers,
+                               mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_init_worker, initargs=(os.getpid(),))
+    try:
+        futures = [pool.submit(function, *job) for job in jobs]
+        for future in tqdm(futures, desc=progress, disable=progress is None, unit=unit):
+            yield future.result()
+    except BaseException:
+        for process in list(getattr(pool, "_processes", {}).values()):
+            process.terminate()
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
+
+
+# ------------------------------------------------------------------------------- Ray tasks
+@functools.cache
+def _setup_ray_worker():
+    """A Ray worker is set up as a local one, its parent being its node's raylet: a worker
+    busy in a job would otherwise go on after a SIGKILL took the raylet down with the
+    driver that started it."""
+    _init_worker(os.getppid())
+
+
+def _ray_task(function, job: bytes) -> bytes:
+    """One job in a Ray worker process, with one torch thread (as a local worker).
+
+    The job and its result travel pickled, as they do to and from a local worker: Ray would
+    otherwise hand NumPy arrays over read-only (zero-copy from its object store), and a job
+    must see the same arguments whichever executor runs it."""
+    _setup_ray_worker()
+    return pickle.dumps(function(*pickle.loads(job)))
+
+
+def _connect(ray, execution: ExecutionConfig):
+    """Connects this process to the cluster at ``execution.ray_address``, or starts a private
+    Ray instance of ``execution.workers`` CPUs (stopped by ``ray.shutdown()``).
+
+    ``ray.init`` replaces SIGTERM's handler with one that calls ``sys.exit``; the handler that
+    was there (the CLI's, which raises ``Interrupted``) is put back, so that SIGTERM unwinds a
+    Ray stage as it does every other stage."""
+    in_main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.getsignal(signal.SIGTERM) if in_main_thread else None
+    try:
+        if execution.ray_address:
+            ray.init(address=execution.ray_address, logging_level=logging.WARNING)
+        else:
+            ray.init(num_cpus=execution.workers, include_dashboard=False,
+                     logging_level=logging.WARNING)
+    finally:
+        if in_main_thread:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _ray_jobs(function, jobs, execution, progress, unit):
+    import ray  # the optional extra; ExecutionConfig.validate() said it is installed
+
+    connected_here = not ray.is_initialized()
+    if connected_here:
+        _connect(ray, execution)
+    refs = []
+    try:
+        task = ray.remote(num_cpus=1)(_ray_task).options(name=function.__name__)
+        refs = [task.remote(function, pickle.dumps(job)) for job in jobs]
+        # Waiting on futures, not in ray.get: a signal handler's exception (the CLI's
+        # Interrupted) raised inside ray.get's own signal check comes out as a SystemError.
+        futures = [ref.future() for ref in refs]
+        for future in tqdm(futures, desc=progress, disable=progress is None, unit=unit):
+            yield pickle.loads(future.result())
+    except BaseException:
+        for ref in refs:
+            ray.cancel(ref, force=True)
+        raise
+    finally:
+        if connected_here:      # stops a private instance; only disconnects from a cluster
+            ray.shutdown()
