@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 OUT ?= out/pendulum
 
-.PHONY: demo test bench inspection suitcase sweep notebooks install clean
+.PHONY: demo test bench bench-ray inspection suitcase sweep notebooks install clean
 
 $(STAMP): pyproject.toml constraints.txt
 	@# The browser test (tests/test_browser.py) needs Debian's chromium + chromedriver; nothing
@@ -21,7 +21,8 @@ $(STAMP): pyproject.toml constraints.txt
 	fi
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -c constraints.txt -e ".[test]"
+	@# The ray extra too: tests/test_ray.py runs a local Ray cluster (about a minute).
+	$(PY) -m pip install --quiet -c constraints.txt -e ".[test,ray]"
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -43,6 +44,9 @@ sweep: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_pendulum.py
+
+bench-ray: $(STAMP)
+	$(PY) benchmarks/bench_ray.py
 
 notebooks: $(STAMP)
 	$(PY) examples/execute.py

@@ -51,12 +51,14 @@ def _processes_using(folder: str) -> list[int]:
 
 
 class LocalRayCluster:
-    """A head node and ``worker_nodes`` worker nodes of ``cpus_per_node`` CPUs each."""
+    """A head node and ``worker_nodes`` worker nodes of ``cpus_per_node`` CPUs each; the head
+    has ``head_cpus`` (default ``cpus_per_node``; 0: it only coordinates)."""
 
     def __init__(self, worker_nodes: int = 1, cpus_per_node: int = 1,
-                 start_timeout: float = 60.0):
+                 head_cpus: int | None = None, start_timeout: float = 60.0):
         self.worker_nodes = worker_nodes
         self.cpus_per_node = cpus_per_node
+        self.head_cpus = cpus_per_node if head_cpus is None else head_cpus
         self.start_timeout = start_timeout
         self.address: str | None = None
         self._nodes: list[tuple[subprocess.Popen, Path]] = []
@@ -81,14 +83,15 @@ class LocalRayCluster:
         self.address = f"127.0.0.1:{port}"
         self._start_node(["--head", f"--port={port}", f"--temp-dir={self._folder}",
                           "--include-dashboard=false", f"--dashboard-port={_free_port()}"],
-                         "head")
+                         self.head_cpus, "head")
         for i in range(self.worker_nodes):
-            self._start_node([f"--address={self.address}"], f"worker{i + 1}")
+            self._start_node([f"--address={self.address}"], self.cpus_per_node,
+                             f"worker{i + 1}")
 
-    def _start_node(self, options: list[str], name: str):
+    def _start_node(self, options: list[str], cpus: int, name: str):
         log = Path(self._folder) / f"{name}.log"
         command = [str(Path(sys.executable).with_name("ray")), "start", "--block",
-                   f"--num-cpus={self.cpus_per_node}", "--num-gpus=0",
+                   f"--num-cpus={cpus}", "--num-gpus=0",
                    "--node-ip-address=127.0.0.1", "--disable-usage-stats", *options]
         # The drain on SIGTERM (meant for Kubernetes pods) would only delay the stop.
         env = dict(os.environ, RAY_GRACEFUL_SHUTDOWN_DRAIN_TIMEOUT_S="0")
