@@ -109,6 +109,9 @@ def test_a_cluster_of_separate_node_processes_gives_the_local_numbers():
         on_ray = list(run_jobs(train_sdn, jobs, on_cluster))
         assert not ray.is_initialized()                  # disconnected, and the cluster
         assert list(run_jobs(abs, [(-1,)], on_cluster)) == [1]      # is still there
+        with pytest.raises(ValueError, match="invalid literal") as raised:
+            list(run_jobs(int, [("x",)], on_cluster))
+        assert type(raised.value) is ValueError      # the job's own error, as locally
     _assert_same_training(local, on_ray)
 
 

@@ -169,7 +169,13 @@ def _ray_jobs(function, jobs, execution, progress, unit):
         # Interrupted) raised inside ray.get's own signal check comes out as a SystemError.
         futures = [ref.future() for ref in refs]
         for future in tqdm(futures, desc=progress, disable=progress is None, unit=unit):
-            yield pickle.loads(future.result())
+            try:
+                result = future.result()
+            except ray.exceptions.RayTaskError as err:
+                # The job's own exception, as from a local worker (the CLI reports its
+                # errors by type), with Ray's remote traceback as its cause.
+                raise err.cause from err
+            yield pickle.loads(result)
     except BaseException:
         for ref in refs:
             ray.cancel(ref, force=True)
