@@ -107,9 +107,10 @@ class ModelDescription:
         shapes = {}
         out = self.output_dim()
         if self.observation == "state":
-            d = feature_dim(self.family.num_joints, self.family.wrap_mask)
-            shapes["encoder.feature_mean"] = shapes["encoder.feature_std"] = (d,)
-            widths = [d, *self.encoder.hidden, out]
+            n, periodic = self.family.num_joints, self.family.wrap_mask
+            shapes["encoder.feature_mean"] = shapes["encoder.feature_std"] = (
+                feature_dim(n, periodic),)
+            widths = [self.encoder.input_dim(n, periodic), *self.encoder.hidden, out]
             for i, (w_in, w_out) in enumerate(zip(widths[:-1], widths[1:])):
                 shapes[f"encoder.net.{2 * i}.weight"] = (w_out, w_in)
                 shapes[f"encoder.net.{2 * i}.bias"] = (w_out,)

@@ -43,11 +43,28 @@ def feature_dim(num_joints: int, periodic) -> int:
     return 2 * num_joints + int(_periodic_mask(periodic, num_joints).sum())
 
 
+def quadratic_terms(z):
+    """(..., d) standardised features -> (..., d + d (d + 1) / 2): ``z`` followed by every
+    product ``z_i z_j`` with i <= j (row-major upper triangle). Numpy arrays or torch tensors."""
+    i, j = np.triu_indices(z.shape[-1])
+    if isinstance(z, np.ndarray):
+        return np.concatenate([z, z[..., i] * z[..., j]], axis=-1)
+    import torch  # only reached with torch tensors: inference never imports torch
+    i, j = torch.as_tensor(i), torch.as_tensor(j)
+    return torch.cat([z, z[..., i] * z[..., j]], dim=-1)
+
+
 @dataclass
 class StateEncoderSpec:
-    """A ReLU MLP on standardised state features (``hidden``: the hidden layer widths)."""
+    """A ReLU MLP on standardised state features (``hidden``: the hidden layer widths).
+
+    With ``quadratic`` the MLP reads the standardised features and their pairwise products
+    (:func:`quadratic_terms`); with ``hidden`` empty the encoder is then a quadratic log-linear
+    map, the gate of a mixture of experts (:mod:`sdn_drake.models.experts`).
+    """
 
     hidden: list[int] = field(default_factory=lambda: [16, 16, 16])
+    quadratic: bool = False
 
     type = "state"
 
@@ -55,6 +72,15 @@ class StateEncoderSpec:
         if any(isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in self.hidden):
             raise ValueError(f"StateEncoderSpec.hidden must be positive widths, got "
                              f"{self.hidden!r}")
+        if not isinstance(self.quadratic, bool):
+            raise ValueError(f"StateEncoderSpec.quadratic must be true or false, got "
+                             f"{self.quadratic!r}")
+
+    def input_dim(self, num_joints: int, periodic) -> int:
+        """Width of what the MLP reads: the state features, and their products if
+        ``quadratic``."""
+        d = feature_dim(num_joints, periodic)
+        return d + d * (d + 1) // 2 if self.quadratic else d
 
     def __post_init__(self):
         self.hidden = list(self.hidden)

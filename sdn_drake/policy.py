@@ -11,7 +11,7 @@ reads the state.
 import numpy as np
 
 from sdn_drake.checkpoint import CheckpointError, ModelDescription, read_checkpoint
-from sdn_drake.features import state_features
+from sdn_drake.features import quadratic_terms, state_features
 
 
 def _relu_layers(layers, h):
@@ -24,10 +24,12 @@ def _relu_layers(layers, h):
 
 
 class _StateEncoder:
-    """Evaluates the torch StateEncoder layout (features, standardisation, MLP) from arrays."""
+    """Evaluates the torch StateEncoder layout (features, standardisation, products if
+    quadratic, MLP) from arrays."""
 
     def __init__(self, description: ModelDescription, arrays: dict):
         self.periodic = description.family.wrap_mask
+        self.quadratic = description.encoder.quadratic
         self.mean = arrays["encoder.feature_mean"]
         self.std = arrays["encoder.feature_std"]
         depth = len(description.encoder.hidden) + 1
@@ -35,8 +37,8 @@ class _StateEncoder:
                        for i in range(depth)]
 
     def __call__(self, states: np.ndarray) -> np.ndarray:
-        return _relu_layers(self.layers, (state_features(states, self.periodic) - self.mean)
-                            / self.std)
+        z = (state_features(states, self.periodic) - self.mean) / self.std
+        return _relu_layers(self.layers, quadratic_terms(z) if self.quadratic else z)
 
 
 class _ImageEncoder:

@@ -6,7 +6,8 @@ the checkpoint:
 
 - :class:`StateEncoderSpec`: the joint state ``[q, v]`` -> features (``[cos q, sin q, v]`` for
   a family whose error wraps) -> standardised with the training set's mean and standard
-  deviation (buffers) -> a ReLU MLP. Float64.
+  deviation (buffers) -> (with ``quadratic``: followed by their pairwise products) -> a ReLU
+  MLP. Float64.
 - :class:`ImageEncoderSpec`: a (B, H, W, 3) uint8 RGB image -> scaled to [-0.5, 0.5] -> conv
   layers (kernel k, stride s, padding k // 2, ReLU) -> dense + ReLU -> linear. Float32.
 
@@ -18,7 +19,7 @@ import torch
 from torch import nn
 
 from sdn_drake.features import (EncoderSpec, ImageEncoderSpec, StateEncoderSpec, feature_dim,
-                                state_features)
+                                quadratic_terms, state_features)
 from sdn_drake.laws import PidLawFamily
 
 
@@ -36,25 +37,27 @@ def build_encoder(spec: EncoderSpec, family: PidLawFamily, out_dim: int) -> nn.M
     """The torch module that a spec describes, with ``out_dim`` outputs."""
     if spec.type == "image":
         return ImageEncoder(spec, out_dim)
-    return StateEncoder(family.num_joints, family.wrap_mask, spec.hidden, out_dim)
+    return StateEncoder(family.num_joints, family.wrap_mask, spec.hidden, out_dim, spec.quadratic)
 
 
 
 class StateEncoder(nn.Module):
-    """Raw joint states (B, 2n) -> standardised features -> MLP -> (B, out_dim), float64."""
+    """Raw joint states (B, 2n) -> standardised features (and their products, if
+    ``quadratic``) -> MLP -> (B, out_dim), float64."""
 
     observation = "state"
     eval_batch = None          # evaluates any number of states at once
 
-    def __init__(self, num_joints: int, periodic, hidden: list[int], out_dim: int):
+    def __init__(self, num_joints: int, periodic, hidden: list[int], out_dim: int,
+                 quadratic: bool = False):
         super().__init__()
         self.num_joints = num_joints
         self.periodic = periodic
-        self.spec = StateEncoderSpec(list(hidden))
+        self.spec = StateEncoderSpec(list(hidden), quadratic)
         d = feature_dim(num_joints, periodic)
         self.register_buffer("feature_mean", torch.zeros(d))
         self.register_buffer("feature_std", torch.ones(d))
-        self.net = mlp(d, hidden, out_dim)
+        self.net = mlp(self.spec.input_dim(num_joints, periodic), hidden, out_dim)
         self.double()
 
     def fit_normalisation(self, states: torch.Tensor):
@@ -64,7 +67,9 @@ class StateEncoder(nn.Module):
         self.feature_std.copy_(std)
 
     def features(self, states):
-        return (state_features(states, self.periodic) - self.feature_mean) / self.feature_std
+        """What the MLP reads: standardised features (and their products if quadratic)."""
+        z = (state_features(states, self.periodic) - self.feature_mean) / self.feature_std
+        return quadratic_terms(z) if self.spec.quadratic else z
 
     def forward(self, states):
         return self.net(self.features(states))
