@@ -168,8 +168,11 @@ def fit_mixture_of_experts(demos: Demonstrations, family: PidLawFamily,
     with torch.no_grad():
         gate.weight.zero_()
         gate.bias.zero_()
+        # The start rounded to float32: LAPACK's least squares (in the local fits) differ
+        # between processes in the last bits, and EM, which converges slowly along the gate's
+        # flat directions, would carry those differences into the 5th digit of the fit.
         experts.copy_(initial_mode_parameters(family, data.states, data.actions, k, config,
-                                              generator).T)
+                                              generator).T.float().double())
     likelihood_family = family if config.censored else dataclasses.replace(
         family, action_limit=None, action_limits=[])
     features = model.encoder.features(data.states).detach()
