@@ -13,15 +13,22 @@ def test_quick_pipeline_writes_its_report(quick_pendulum_run):
                  "mode_usage.png", "demonstrations.npz"):
         assert (out / name).is_file(), name
     on_disk = json.loads((out / "metrics.json").read_text())
-    assert set(on_disk["controllers"]) == {"teacher", "sdn", "fc", "mdn"}
+    assert set(on_disk["controllers"]) == {"teacher", "sdn", "fc", "mdn", "moe"}
     for row in on_disk["sdn_seeds"]:
         assert {"seed", "mean_reward", "mode_agreement", "gain_rel_error"} <= set(row)
     chosen = min(on_disk["sdn_seeds"], key=lambda r: r["training_nll"])
     assert chosen["chosen"] and chosen["seed"] == on_disk["chosen_seed"]
+    moe = on_disk["moe_seeds"]
+    assert [r["seed"] for r in moe] == [r["seed"] for r in on_disk["sdn_seeds"]]
+    moe_chosen = min(moe, key=lambda r: r["training_nll"])
+    assert moe_chosen["chosen"] and sum(r["chosen"] for r in moe) == 1
+    assert on_disk["sdn_vs_moe"]["moe"]["mode_agreement"] == moe_chosen["mode_agreement"]
+    assert sdn_drake.load(out / "checkpoints" / "moe.npz").description.encoder.quadratic
     policy = sdn_drake.load(out / on_disk["checkpoint"])
     assert policy.model == "sdn" and policy.num_modes == 3
     report = (out / "report.md").read_text()
     assert "Table 1" in report and "Quick settings" in report and "drake 1." in report
+    assert "mixture of linear experts fitted by EM" in report
     assert on_disk["provenance"]["drake"] == version("drake")
 
 
@@ -34,7 +41,8 @@ def test_same_seed_gives_identical_metrics(quick_pendulum_run, tmp_path):
     # by up to ~1e-12 in the weights (torch CPU kernels; not MKL's reproducibility mode, not
     # Python's hash seed), and short closed loops carry that through; no reported digit shows it.
     first, second = first.to_dict(), second.to_dict()
-    for key in ("controllers", "learned_modes", "demonstrations", "sdn_seeds", "chosen_seed"):
+    for key in ("controllers", "learned_modes", "demonstrations", "sdn_seeds", "moe_seeds",
+                "chosen_seed"):
         _assert_same(first[key], second[key], key)
 
 

@@ -17,6 +17,7 @@ from tqdm import tqdm
 from sdn_drake.config import config_to_dict
 from sdn_drake.demonstrations import Demonstrations
 from sdn_drake.laws import PidLawFamily
+from sdn_drake.models.experts import fit_mixture_of_experts
 from sdn_drake.models.io import save_model
 from sdn_drake.models.training import train_baseline, train_sdn
 
@@ -69,10 +70,14 @@ def run_jobs(function: Callable, jobs: Iterable[tuple], workers: int,
 def train_and_save(model: str, demos: Demonstrations, family: PidLawFamily, config, seed: int,
                    out_path) -> dict:
     """Trains one model ("sdn", "regressor" or "mdn") with a pipeline config's ``encoder`` and
-    ``sdn`` or ``baseline`` settings, saves its checkpoint and returns its history."""
+    ``sdn`` or ``baseline`` settings, or fits the mixture of experts ("moe", by EM, with its
+    ``moe`` settings), saves its checkpoint and returns its history."""
     if model == "sdn":
         trained, history = train_sdn(demos, family, config.encoder, config.sdn, seed)
         settings = config.sdn
+    elif model == "moe":
+        trained, history = fit_mixture_of_experts(demos, family, config.moe, seed)
+        settings = config.moe
     else:
         trained, history = train_baseline(model, demos, family, config.encoder,
                                           config.baseline, seed)

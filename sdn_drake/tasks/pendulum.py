@@ -2,9 +2,10 @@
 
 ``run_pendulum_pipeline(out, config)`` is what ``sdn-drake pendulum`` and ``make demo`` run. It
 is a sequence of stages, each returning typed results: record the demonstrations in Drake;
-train SDN restarts and the baselines (in worker processes); choose the restart by its
-likelihood; evaluate every controller in Drake closed loop; score the identification against the
-teacher (evaluation only); analyse the chosen SDN's modes; draw the figures, the Meshcat replay
+train SDN restarts and the baselines (in worker processes), among them as many restarts of a
+mixture of linear experts fitted by EM; choose the restarts by their likelihood; evaluate every
+controller in Drake closed loop; score the identification against the teacher (evaluation
+only); analyse the chosen SDN's modes; draw the figures, the Meshcat replay
 and the swing-up GIF, and render report.md and report.html.
 Everything is written into ``out`` atomically. Training code and Drake code meet only through
 files (demonstrations, checkpoints).
@@ -24,6 +25,7 @@ from sdn_drake.diagrams.pendulum import (PendulumClosedLoop, evaluate_closed_loo
 from sdn_drake.evaluation import best_mode_matching, gain_relative_errors, mode_agreement
 from sdn_drake.features import StateEncoderSpec
 from sdn_drake.files import atomic_output_dir, write_json, write_text
+from sdn_drake.models.experts import MixtureOfExpertsConfig
 from sdn_drake.models.io import package_version
 from sdn_drake.models.training import BaselineConfig, SdnConfig
 from sdn_drake.pendulum import GYM_PENDULUM, state_grid
@@ -54,6 +56,7 @@ class PendulumPipelineConfig:
     encoder: StateEncoderSpec = field(default_factory=StateEncoderSpec)
     sdn: SdnConfig = field(default_factory=SdnConfig)
     baseline: BaselineConfig = field(default_factory=BaselineConfig)
+    moe: MixtureOfExpertsConfig = field(default_factory=MixtureOfExpertsConfig)
     workers: int = field(default_factory=default_workers)
 
     def __post_init__(self):
@@ -98,6 +101,21 @@ class RestartResult:
 
 
 @dataclass
+class MixtureRestartResult:
+    """One restart of the mixture of experts (EM), scored against the teacher (evaluation
+    only)."""
+
+    seed: int
+    mode_agreement: float
+    gain_rel_error: float
+    training_nll: float
+    training_seconds: float
+    iterations: int
+    converged: bool
+    chosen: bool
+
+
+@dataclass
 class LearnedLaw:
     """One learned mode of the chosen SDN beside the teacher mode it matches."""
 
@@ -119,6 +137,8 @@ class PendulumResult:
     chosen_seed: int
     controllers: dict[str, ControllerScore]
     sdn_seeds: list[RestartResult]
+    moe_seeds: list[MixtureRestartResult]
+    sdn_vs_moe: dict
     learned_modes: list[LearnedLaw]
     targets: dict
     demonstrations: dict
@@ -134,7 +154,7 @@ class PendulumResult:
 # --------------------------------------------------------------------------- worker jobs
 def _train_job(kind: str, demo_path: str, seed: int, config: PendulumPipelineConfig,
                out_path: str):
-    """Trains one model ("sdn", or a baseline of BASELINES) and saves its checkpoint."""
+    """Trains one model ("sdn", "moe" or a baseline of BASELINES) and saves its checkpoint."""
     history = train_and_save(BASELINES.get(kind, kind), Demonstrations.load(demo_path),
                              GYM_PENDULUM.law_family(), config, seed, out_path)
     return kind, seed, history
@@ -166,38 +186,44 @@ def record_stage(config: PendulumPipelineConfig, path: Path, progress: bool) -> 
 
 
 def train_stage(config: PendulumPipelineConfig, demo_path: Path, checkpoints: Path,
-                progress: bool) -> tuple[dict, dict]:
-    """SDN restarts (seeds seed, seed + 1, ...) and the baselines, in worker processes.
-    Returns (SDN histories by seed, baseline histories by name)."""
+                progress: bool) -> tuple[dict, dict, dict]:
+    """SDN restarts (seeds seed, seed + 1, ...), the baselines, and as many restarts of the
+    mixture of experts (same seeds), in worker processes. Returns (SDN histories by seed,
+    baseline histories by name, mixture-of-experts histories by seed)."""
     checkpoints.mkdir()
     jobs = [("sdn", config.seed + i, checkpoints / f"sdn_seed{config.seed + i}.npz")
             for i in range(config.num_seeds)]
     jobs += [(kind, config.seed, checkpoints / f"{kind}.npz") for kind in BASELINES]
-    histories, baseline_histories = {}, {}
+    jobs += [("moe", config.seed + i, checkpoints / f"moe_seed{config.seed + i}.npz")
+             for i in range(config.num_seeds)]
+    histories, baseline_histories, moe_histories = {}, {}, {}
     for kind, seed, history in run_jobs(
             _train_job, [(kind, str(demo_path), seed, config, str(path))
                          for kind, seed, path in jobs],
             config.workers, "training" if progress else None, unit="model"):
         if kind == "sdn":
             histories[seed] = history
+        elif kind == "moe":
+            moe_histories[seed] = history
         else:
             baseline_histories[kind] = history
-    return histories, baseline_histories
+    return histories, baseline_histories, moe_histories
 
 
 def choose_restart(histories: dict[int, dict]) -> int:
-    """The restart with the lowest marginal NLL on the demonstrations (no labels)."""
+    """The restart (SDN or mixture of experts) with the lowest marginal NLL on the
+    demonstrations (no labels)."""
     return min(histories, key=lambda seed: histories[seed]["final_nll"])
 
 
 def evaluate_stage(config: PendulumPipelineConfig, checkpoints: Path, seeds: list[int],
                    progress: bool) -> dict[str, np.ndarray]:
-    """Per-episode rewards of the teacher, every restart and the baselines, from the same
-    initial states, in Drake closed loop."""
+    """Per-episode rewards of the teacher, every SDN restart, the baselines and the chosen
+    mixture of experts (``moe.npz``), from the same initial states, in Drake closed loop."""
     initial_states = GYM_PENDULUM.sample_initial_states(config.eval_episodes,
                                                         config.seed + 10_000)
     sources = {"teacher": "teacher", **{kind: str(checkpoints / f"{kind}.npz")
-                                        for kind in BASELINES}}
+                                        for kind in (*BASELINES, "moe")}}
     sources.update({f"sdn_seed{s}": str(checkpoints / f"sdn_seed{s}.npz") for s in seeds})
     return dict(run_jobs(_evaluate_job, [(name, source, initial_states, config.teacher)
                                          for name, source in sources.items()],
@@ -205,25 +231,67 @@ def evaluate_stage(config: PendulumPipelineConfig, checkpoints: Path, seeds: lis
                          unit="controller"))
 
 
+def identification(config: PendulumPipelineConfig, demos: Demonstrations, path: Path):
+    """(mode agreement, largest gain error, matching learned -> teacher mode) of the
+    switch-then-law checkpoint at ``path`` against the teacher (evaluation only)."""
+    policy = Policy(path)
+    predicted = policy.mode(demos.states)
+    matching = best_mode_matching(predicted, demos.teacher_mode, policy.num_modes, 3)
+    errors = gain_relative_errors(GYM_PENDULUM.law_family(), policy.mode_table,
+                                  config.teacher.mode_parameters(config.action_noise), matching)
+    return (mode_agreement(predicted, demos.teacher_mode, policy.num_modes, 3),
+            max(errors.values()), matching)
+
+
 def score_restarts(config: PendulumPipelineConfig, demos: Demonstrations, checkpoints: Path,
                    histories: dict, rewards: dict, chosen_seed: int) -> list[RestartResult]:
     """Mode agreement and gain error of every restart against the teacher (evaluation only)."""
-    family = GYM_PENDULUM.law_family()
-    teacher_table = config.teacher.mode_parameters(config.action_noise)
     rows = []
     for seed in histories:
-        policy = Policy(checkpoints / f"sdn_seed{seed}.npz")
-        predicted = policy.mode(demos.states)
-        matching = best_mode_matching(predicted, demos.teacher_mode, policy.num_modes, 3)
-        errors = gain_relative_errors(family, policy.mode_table, teacher_table, matching)
+        agreement, gain_error, matching = identification(config, demos,
+                                                         checkpoints / f"sdn_seed{seed}.npz")
         rows.append(RestartResult(
             seed=seed, mean_reward=float(rewards[f"sdn_seed{seed}"].mean()),
-            mode_agreement=mode_agreement(predicted, demos.teacher_mode, policy.num_modes, 3),
-            gain_rel_error=max(errors.values()), training_nll=histories[seed]["final_nll"],
+            mode_agreement=agreement, gain_rel_error=gain_error,
+            training_nll=histories[seed]["final_nll"],
             training_seconds=histories[seed]["seconds"],
             matching={str(k): MODE_NAMES[v] for k, v in matching.items()},
             chosen=seed == chosen_seed))
     return rows
+
+
+def score_mixture_restarts(config: PendulumPipelineConfig, demos: Demonstrations,
+                           checkpoints: Path, histories: dict,
+                           chosen_seed: int) -> list[MixtureRestartResult]:
+    """Mode agreement and gain error of every mixture-of-experts restart (evaluation only)."""
+    rows = []
+    for seed, history in histories.items():
+        agreement, gain_error, _ = identification(config, demos,
+                                                  checkpoints / f"moe_seed{seed}.npz")
+        rows.append(MixtureRestartResult(
+            seed=seed, mode_agreement=agreement, gain_rel_error=gain_error,
+            training_nll=history["final_nll"], training_seconds=history["seconds"],
+            iterations=history["iterations"], converged=history["converged"],
+            chosen=seed == chosen_seed))
+    return rows
+
+
+def sdn_versus_mixture(controllers: dict, rows: list[RestartResult],
+                       moe_rows: list[MixtureRestartResult]) -> dict:
+    """The SDN beside the mixture of experts: mean fit seconds per restart, and the chosen
+    restarts' mode agreement, largest gain error and closed-loop reward; with the issue's
+    requirement that the SDN fit at least as fast and agree at least as well."""
+    def summary(restarts, key):
+        chosen = next(r for r in restarts if r.chosen)
+        return {"seconds_per_restart": float(np.mean([r.training_seconds for r in restarts])),
+                "mode_agreement": chosen.mode_agreement,
+                "gain_rel_error": chosen.gain_rel_error,
+                "mean_reward": controllers[key].mean_reward}
+    sdn, moe = summary(rows, "sdn"), summary(moe_rows, "moe")
+    return {"sdn": sdn, "moe": moe,
+            "sdn_fits_at_least_as_fast": sdn["seconds_per_restart"]
+            <= moe["seconds_per_restart"],
+            "sdn_agrees_at_least_as_well": sdn["mode_agreement"] >= moe["mode_agreement"]}
 
 
 def learned_laws(policy: Policy, matching: dict[str, str], config: PendulumPipelineConfig):
@@ -357,10 +425,13 @@ def run_pendulum_pipeline(out, config: PendulumPipelineConfig | None = None,
 
         t0 = time.perf_counter()
         checkpoints = work / "checkpoints"
-        histories, _ = train_stage(config, work / "demonstrations.npz", checkpoints, progress)
+        histories, _, moe_histories = train_stage(config, work / "demonstrations.npz",
+                                                  checkpoints, progress)
         timed("training", t0)
         chosen_seed = choose_restart(histories)
         shutil.copy(checkpoints / f"sdn_seed{chosen_seed}.npz", work / "sdn.npz")
+        moe_seed = choose_restart(moe_histories)
+        shutil.copy(checkpoints / f"moe_seed{moe_seed}.npz", checkpoints / "moe.npz")
 
         t0 = time.perf_counter()
         rewards = evaluate_stage(config, checkpoints, list(histories), progress)
@@ -370,7 +441,8 @@ def run_pendulum_pipeline(out, config: PendulumPipelineConfig | None = None,
         rows = score_restarts(config, demos, checkpoints, histories, rewards, chosen_seed)
         controllers = {name: ControllerScore(float(rewards[name].mean()),
                                              float(rewards[name].std()))
-                       for name in ("teacher", "sdn", "fc", "mdn")}
+                       for name in ("teacher", "sdn", "fc", "mdn", "moe")}
+        moe_rows = score_mixture_restarts(config, demos, checkpoints, moe_histories, moe_seed)
         chosen_policy = Policy(work / "sdn.npz")
         chosen_row = next(r for r in rows if r.chosen)
 
@@ -388,7 +460,9 @@ def run_pendulum_pipeline(out, config: PendulumPipelineConfig | None = None,
         timings["total_s"] = time.perf_counter() - started
         result = PendulumResult(
             checkpoint="sdn.npz", chosen_seed=chosen_seed, controllers=controllers,
-            sdn_seeds=rows, learned_modes=learned_laws(chosen_policy, chosen_row.matching, config),
+            sdn_seeds=rows, moe_seeds=moe_rows,
+            sdn_vs_moe=sdn_versus_mixture(controllers, rows, moe_rows),
+            learned_modes=learned_laws(chosen_policy, chosen_row.matching, config),
             targets=targets(controllers, rows), demonstrations=demonstration_summary(demos),
             stability={**stability_summary(stability), "grid_mode_agreement": grid_agreement},
             config=config_to_dict(config), timings=timings, provenance=provenance())

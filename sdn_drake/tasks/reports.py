@@ -31,7 +31,8 @@ def pendulum_report(result, config) -> str:
              "## Table 1: mean per-step reward in Drake closed loop", "",
              "| controller | this run | paper |", "|---|---|---|"]
     names = {"teacher": "hybrid controller (teacher)", "sdn": "SDN PID (chosen by likelihood)",
-             "fc": "fully connected", "mdn": "mixture density network"}
+             "fc": "fully connected", "mdn": "mixture density network",
+             "moe": "mixture of linear experts, EM (chosen by likelihood)"}
     for key, label in names.items():
         paper = PAPER_TABLE_1.get(key)
         paper_text = f"{paper[0]:.3f} ± {paper[1]:.3f}" if paper else "–"
@@ -61,8 +62,9 @@ def pendulum_report(result, config) -> str:
     lines += ["", "Mode agreement is over the demonstration states after the best permutation of "
               "mode indices; gain error is the largest over matched modes of "
               "‖K_learned − K_teacher‖ / ‖K_teacher‖ with K = [kp, kd]. The teacher's modes are "
-              "used for these columns only, never in training or in choosing the restart.", "",
-              "## Targets", "",
+              "used for these columns only, never in training or in choosing the restart.", ""]
+    lines += mixture_of_experts_lines(m, config)
+    lines += ["## Targets", "",
               f"- teacher at least as good as the paper's (−0.812): "
               f"{'met' if t['teacher_at_least_paper'] else 'NOT met'} "
               f"({c['teacher']['mean_reward']:.3f})",
@@ -70,6 +72,15 @@ def pendulum_report(result, config) -> str:
               f" {t['seeds_meeting_all']} of {t['seeds_total']} (target: 9 of 10); within 3% "
               f"reward alone: {t['seeds_within_3pct_reward']}",
               f"- chosen SDN beats the FC baseline: {'yes' if t['chosen_sdn_beats_fc'] else 'no'}",
+              f"- SDN fits at least as fast as the mixture of experts (EM), seconds per restart: "
+              f"{'yes' if m['sdn_vs_moe']['sdn_fits_at_least_as_fast'] else 'no'} "
+              f"({m['sdn_vs_moe']['sdn']['seconds_per_restart']:.1f} s vs "
+              f"{m['sdn_vs_moe']['moe']['seconds_per_restart']:.1f} s)",
+              f"- chosen SDN agrees with the teacher's modes at least as well as the chosen "
+              f"mixture of experts: "
+              f"{'yes' if m['sdn_vs_moe']['sdn_agrees_at_least_as_well'] else 'no'} "
+              f"({m['sdn_vs_moe']['sdn']['mode_agreement']:.2%} vs "
+              f"{m['sdn_vs_moe']['moe']['mode_agreement']:.2%})",
               "", "## How the problem was set up, and why", "",
               f"- **Teacher.** pump u = +{config.teacher.pump_kd:g} θ̇, spin u = "
               f"−{config.teacher.spin_kd:g} θ̇, balance u = {config.teacher.balance_kp:g} e "
@@ -146,6 +157,39 @@ def pendulum_report(result, config) -> str:
         lines[2:2] = ["**Quick settings**: a smoke test of every stage. These settings are too small "
                       "to identify the laws; read the numbers below as such.", ""]
     return "\n".join(lines) + _footer(m)
+
+
+def mixture_of_experts_lines(m: dict, config) -> list[str]:
+    """The pendulum report's section on the SDN beside the mixture of experts fitted by EM."""
+    moe, v = config.moe, m["sdn_vs_moe"]
+    gate = ("the standardised features and their pairwise products (a quadratic log-linear gate)"
+            if moe.quadratic_gate else "the standardised features (a linear log-linear gate)")
+    lines = ["## The SDN beside a mixture of linear experts fitted by EM", "",
+             "A textbook baseline with the SDN's structure: one PD law per mode, the same "
+             f"{'censored' if moe.censored else 'uncensored (saturation ignored)'} likelihood "
+             "and the same label-free start (local least-squares fits), fitted by EM with a "
+             f"softmax gate on the SDN's own input features [cos θ, sin θ, θ̇]: {gate}, L2 "
+             f"weight {moe.gate_l2:g}. {len(m['moe_seeds'])} restarts, the one with the lowest "
+             "marginal NLL chosen, as for the SDN. Seconds are the fit's iterations (the "
+             "start excluded for both), one thread per worker process, the two models' "
+             "restarts running side by side.", "",
+             "| | SDN | mixture of experts (EM) |", "|---|---|---|",
+             f"| fit seconds per restart (mean) | {v['sdn']['seconds_per_restart']:.1f} | "
+             f"{v['moe']['seconds_per_restart']:.1f} |",
+             f"| mode agreement (chosen restart) | {v['sdn']['mode_agreement']:.4f} | "
+             f"{v['moe']['mode_agreement']:.4f} |",
+             f"| largest gain error (chosen restart) | {v['sdn']['gain_rel_error']:.4f} | "
+             f"{v['moe']['gain_rel_error']:.4f} |",
+             f"| closed-loop mean reward (chosen restart) | {v['sdn']['mean_reward']:.3f} | "
+             f"{v['moe']['mean_reward']:.3f} |", "",
+             "| seed | mode agreement | gain error | training NLL | EM iterations | converged | "
+             "seconds | chosen |", "|---|---|---|---|---|---|---|---|"]
+    for r in m["moe_seeds"]:
+        lines.append(f"| {r['seed']} | {r['mode_agreement']:.3f} | {r['gain_rel_error']:.4f} | "
+                     f"{r['training_nll']:.4f} | {r['iterations']} | "
+                     f"{'yes' if r['converged'] else 'no'} | {r['training_seconds']:.1f} | "
+                     f"{'yes' if r['chosen'] else ''} |")
+    return lines + [""]
 
 
 def inspection_report(result, config) -> str:
