@@ -1,8 +1,11 @@
-"""Speed of the pendulum controllers in Drake closed loop, and SDN training time.
+"""Speed of the pendulum controllers in Drake closed loop, and SDN training time beside the
+mixture of linear experts fitted by EM.
 
 Run with ``make bench``. Prints one table and writes ``out/bench/bench.json``. Every controller
 runs the same episodes from the same initial states; each figure is the best of ``--repeats``
-timed runs (the least disturbed by other load on the machine).
+timed runs (the least disturbed by other load on the machine). The SDN and the mixture of
+experts fit ``--restarts`` restarts each on the same demonstrations, alternately in this one
+process (so that load on the machine falls on both alike).
 """
 
 import argparse
@@ -11,13 +14,19 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from sdn_drake.diagrams.pendulum import PendulumClosedLoop, record_demonstrations
+from sdn_drake.evaluation import best_mode_matching, gain_relative_errors, mode_agreement
+from sdn_drake.models.experts import MixtureOfExpertsConfig, fit_mixture_of_experts
 from sdn_drake.models.io import save_model
 from sdn_drake.models.training import BaselineConfig, SdnConfig, train_baseline, train_sdn
 from sdn_drake.pendulum import GYM_PENDULUM
 from sdn_drake.systems import PendulumEnergyTeacher, PolicyController, SdnController
+from sdn_drake.systems.teacher import EnergyTeacherGains
+
+ACTION_NOISE = 0.05     # N·m, the demonstrator's (as in the pendulum pipeline)
 
 
 def episodes_per_second(controller, initial_states, repeats: int) -> float:
@@ -31,19 +40,55 @@ def episodes_per_second(controller, initial_states, repeats: int) -> float:
     return len(initial_states) / best
 
 
+def identification_race(demos, family, sdn_config: SdnConfig,
+                        moe_config: MixtureOfExpertsConfig, restarts: int):
+    """Fits SDN and mixture-of-experts restarts (seeds 0, 1, ...) alternately. Returns the
+    seed-0 SDN and, per model, the mean wall seconds per restart (start included), and the mode
+    agreement and largest gain error against the teacher of the restart with the lowest
+    marginal NLL (the teacher's labels score, never choose)."""
+    fits = {"sdn": lambda seed: train_sdn(demos, family, config=sdn_config, seed=seed),
+            "moe": lambda seed: fit_mixture_of_experts(demos, family, moe_config, seed)}
+    runs = {name: [] for name in fits}
+    for seed in range(restarts):
+        for name, fit in fits.items():
+            start = time.perf_counter()
+            model, history = fit(seed)
+            runs[name].append((time.perf_counter() - start, history["final_nll"], model))
+    teacher_table = EnergyTeacherGains().mode_parameters(ACTION_NOISE)
+    result = {}
+    for name, rows in runs.items():
+        model = min(rows, key=lambda row: row[1])[2]
+        with torch.no_grad():
+            modes = model.logits(torch.as_tensor(demos.states)).argmax(-1).numpy()
+        k = model.num_modes
+        matching = best_mode_matching(modes, demos.teacher_mode, k, 3)
+        errors = gain_relative_errors(family, model.mode_table().numpy(), teacher_table,
+                                      matching)
+        result[name] = {"seconds_per_restart": float(np.mean([row[0] for row in rows])),
+                        "mode_agreement": mode_agreement(modes, demos.teacher_mode, k, 3),
+                        "gain_rel_error": max(errors.values()), "restarts": restarts}
+    result["sdn_fits_at_least_as_fast"] = (result["sdn"]["seconds_per_restart"]
+                                           <= result["moe"]["seconds_per_restart"])
+    result["sdn_agrees_at_least_as_well"] = (result["sdn"]["mode_agreement"]
+                                             >= result["moe"]["mode_agreement"])
+    return runs["sdn"][0][2], result
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--restarts", type=int, default=1,
+                        help="SDN and mixture-of-experts restarts to fit (each)")
     parser.add_argument("--out", type=Path, default=Path("out/bench"))
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     family = GYM_PENDULUM.law_family()
-    demos = record_demonstrations(PendulumEnergyTeacher(action_noise=0.05), 10_000, seed=0,
+    demos = record_demonstrations(PendulumEnergyTeacher(action_noise=ACTION_NOISE), 10_000, seed=0,
                                   episode_steps=40)
-    start = time.perf_counter()
-    sdn, _ = train_sdn(demos, family, config=SdnConfig(), seed=0)
-    sdn_training_s = time.perf_counter() - start
+    sdn, identification = identification_race(demos, family, SdnConfig(),
+                                              MixtureOfExpertsConfig(), args.restarts)
+    sdn_training_s = identification["sdn"]["seconds_per_restart"]
     fc, _ = train_baseline("regressor", demos, family, config=BaselineConfig(), seed=0)
     initial = GYM_PENDULUM.sample_initial_states(args.episodes, seed=1)
     with tempfile.TemporaryDirectory() as tmp:
@@ -57,7 +102,8 @@ def main(argv=None):
     step_us = {k: 1e6 / (v * GYM_PENDULUM.episode_steps) for k, v in rates.items()}
     result = {"episodes_per_second": rates, "microseconds_per_step": step_us,
               "sdn_cost_ratio_to_teacher": step_us["sdn"] / step_us["teacher"],
-              "sdn_training_seconds": sdn_training_s, "episodes": args.episodes,
+              "sdn_training_seconds": sdn_training_s, "identification": identification,
+              "episodes": args.episodes,
               "repeats": args.repeats}
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "bench.json").write_text(json.dumps(result, indent=2) + "\n")
@@ -68,6 +114,15 @@ def main(argv=None):
           f"(target <= 1.5)")
     print(f"SDN training (10,000 pairs, {SdnConfig().epochs} epochs, 1 thread): "
           f"{sdn_training_s:.1f} s")
+    print(f"identification, {args.restarts} restart(s) each (s per restart, start included; "
+          "agreement and largest gain error of the restart chosen by likelihood):")
+    for name, label in (("sdn", "SDN"), ("moe", "mixture of experts (EM)")):
+        row = identification[name]
+        print(f"  {label:24s} {row['seconds_per_restart']:6.1f} s  agreement "
+              f"{row['mode_agreement']:.4f}  gain error {row['gain_rel_error']:.4f}")
+    print("SDN fits at least as fast as the mixture of experts: "
+          f"{'yes' if identification['sdn_fits_at_least_as_fast'] else 'NO'}; agrees at least "
+          f"as well: {'yes' if identification['sdn_agrees_at_least_as_well'] else 'NO'}")
     print(f"written: {args.out / 'bench.json'}")
 
 
