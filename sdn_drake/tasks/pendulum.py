@@ -73,7 +73,8 @@ class PendulumPipelineConfig:
         """Small settings for CI and tests (a minute or two on 2 cores). They exercise every
         stage but do not identify the laws: read their numbers as a smoke test only."""
         settings = dict(num_seeds=2, num_samples=2000, eval_episodes=20, stability_episodes=5,
-                        sdn=SdnConfig(epochs=40), baseline=BaselineConfig(epochs=40))
+                        sdn=SdnConfig(epochs=40), baseline=BaselineConfig(epochs=40),
+                        moe=MixtureOfExpertsConfig(iterations=50))
         settings.update(overrides)
         return cls(**settings)
 
