@@ -11,7 +11,7 @@ reads the state.
 import numpy as np
 
 from sdn_drake.checkpoint import CheckpointError, ModelDescription, read_checkpoint
-from sdn_drake.features import StateFeatureMap
+from sdn_drake.features import StateFeatureMap, quadratic_terms
 
 
 def _relu_layers(layers, h):
@@ -26,26 +26,24 @@ def _relu_layers(layers, h):
 
 
 class _StateEncoder:
-    """Evaluates the torch StateEncoder layout (features, standardisation, MLP) from arrays.
-
-    The standardisation is folded into the first layer and the weights are stored transposed,
-    once at load time: a controller evaluates this at every step, where each numpy call costs
-    about a microsecond whatever its size.
-    """
+    """Evaluates the torch StateEncoder layout (features, standardisation, products if
+    quadratic, MLP) from arrays. The weights are stored transposed, once at load time: a
+    controller evaluates this at every step, where each numpy call costs about a microsecond
+    whatever its size."""
 
     def __init__(self, description: ModelDescription, arrays: dict):
         family = description.family
         self.features = StateFeatureMap(family.num_joints, family.wrap_mask)
+        self.quadratic = description.encoder.quadratic
+        self.mean = arrays["encoder.feature_mean"]
+        self.std = arrays["encoder.feature_std"]
         depth = len(description.encoder.hidden) + 1
-        weights = [(arrays[f"encoder.net.{2 * i}.weight"], arrays[f"encoder.net.{2 * i}.bias"])
-                   for i in range(depth)]
-        w0, b0 = weights[0]
-        w0 = w0 / arrays["encoder.feature_std"]
-        weights[0] = (w0, b0 - w0 @ arrays["encoder.feature_mean"])
-        self.layers = [(np.ascontiguousarray(w.T), b) for w, b in weights]
+        self.layers = [(np.ascontiguousarray(arrays[f"encoder.net.{2 * i}.weight"].T),
+                        arrays[f"encoder.net.{2 * i}.bias"]) for i in range(depth)]
 
     def __call__(self, states: np.ndarray) -> np.ndarray:
-        return _relu_layers(self.layers, self.features(states))
+        z = (self.features(states) - self.mean) / self.std
+        return _relu_layers(self.layers, quadratic_terms(z) if self.quadratic else z)
 
 
 class _ImageEncoder:
