@@ -590,15 +590,16 @@ def record_demonstrations(count: int, seed: int = 0, spec: SuitcaseSpec = DEFAUL
                           render: bool = True, action_source: str = "motion",
                           progress: str | None = None) -> Demonstrations:
     """``count`` kinesthetic suitcase openings (see :mod:`sdn_drake.systems.kinesthetic`) from
-    seeded start postures (:func:`sample_start_postures`), each ``motion + hold`` long,
-    simulated with contact and recorded at the control period.
+    seeded start postures (:func:`sample_start_postures`), each ``noise.episode_time`` s
+    long, simulated with contact and recorded at the control period. The guiding hand's
+    stiffness and damping vary per episode around the law's ``spec.kp`` and ``spec.kd``.
 
     ``action_source`` says what a row's action is: ``"motion"`` (default) the arm's measured
     acceleration over the period (:func:`motion_actions`: a person guiding the arm leaves a
     record of the motion, not of the hand's forces); ``"command"`` the guiding hand's desired
-    acceleration, which under contact holds the hand's push against the lid
-    (``100 (q_ref - q)``, 1/s^2, several rad/s^2 while the lid rests on the tool) and so is
-    no PD law of the motion. ``teacher_mode`` is the demonstrator's phase (0 moving under the
+    acceleration, which under contact holds the hand's push against the lid (the lid's weight
+    on the tool is not in the computed torque, so the arm accelerates less than commanded).
+    ``teacher_mode`` is the demonstrator's phase (0 moving under the
     lip, 1 opening), ``extras["lid_angle"]`` the lid angle (rad); both evaluation only.
     """
     if count < 1:
@@ -613,11 +614,11 @@ def record_demonstrations(count: int, seed: int = 0, spec: SuitcaseSpec = DEFAUL
     runner = SuitcaseRunner(build_suitcase_diagram(demonstrator, spec, render), "phase")
     episodes = []
     extra_frame = action_source == "motion"
+    frames = int(math.ceil(noise.episode_time / spec.control_period))
     for e in tqdm(range(count), desc=progress, disable=progress is None, leave=False):
-        plan = sample_plan(starts[e], goals, rng, noise)
+        plan = sample_plan(starts[e], goals, rng, spec.kp, spec.kd, noise)
         runner.reset(starts[e])
         demonstrator.set_plan(runner.controller_context, plan)
-        frames = int(math.ceil((plan.motion_end + noise.hold_time) / spec.control_period))
         episodes.append(runner.run(frames + extra_frame, episode=e, record_images=render))
     demos = concatenate(episodes)
     if extra_frame:
