@@ -222,8 +222,10 @@ def suitcase_report(result, config) -> str:
              "goal is learned.", "",
              "## Identified goals", "",
              "Largest joint error (deg) of each mode's goal against the hand-picked goal the "
-             "demonstrator aims at (evaluation only; the demonstrator adds 0.6–1.7° of noise "
-             "per episode), and agreement of the argmax mode with the demonstrator's phase:", "",
+             "demonstrator aims at (evaluation only; the demonstrator adds Gaussian noise of "
+             f"{d['via_noise_deg']:.1f}° (under the lip) and {d['goal_noise_deg']:.1f}° (above "
+             "the case) per joint and episode), and agreement of the argmax mode with the "
+             "demonstrator's phase:", "",
              "| seed | under the lip (deg) | above the case (deg) | phase agreement | "
              "training NLL | seconds | chosen |", "|---|---|---|---|---|---|---|"]
     for r in m["sdn_seeds"]:

@@ -3,7 +3,8 @@ identified from kinesthetic demonstrations and camera images, then run from imag
 
 ``run_suitcase_pipeline(out, config)`` is what ``sdn-drake suitcase`` runs, as stages that
 return typed results: record kinesthetic openings in Drake (hydroelastic contact, head camera);
-train image SDN restarts (K = 2, the PD family with known gains and learned goals), a CNN and an
+train image SDN restarts on every frame (K = 2, the PD family with known gains and learned
+goals), a CNN and an
 MDN on all of them in worker processes; score the goals against the hand-picked ones and across
 restarts (evaluation only; the restart is chosen by likelihood); drive the arm from the rendered
 image alone with every model, from start postures not in the demonstrations; write
@@ -32,6 +33,7 @@ from sdn_drake.models.io import package_version
 from sdn_drake.models.switching import TemperatureSchedule
 from sdn_drake.models.training import BaselineConfig, SdnConfig
 from sdn_drake.policy import Policy
+from sdn_drake.systems.kinesthetic import DemonstrationNoise
 from sdn_drake.systems.learned import controller_for
 from sdn_drake.systems.suitcase_oracle import OracleSwitchController
 from sdn_drake.tasks import figures, reports
@@ -41,14 +43,17 @@ NUM_MODES = 2
 """K: the paper's two controllers (under the lip, above the case). Chosen, not identified."""
 MODELS = ("sdn", "cnn", "mdn")
 TRAINING_FRAMES = ("holding", "all")
+DEMONSTRATION_NOISE = DemonstrationNoise()
+"""The per-episode variation of the pipeline's kinesthetic demonstrations."""
 CLOSED_LOOP_SEED_OFFSET = 1000
 """Closed-loop start postures are drawn with seed ``config.seed + 1000``, the demonstrations'
 with ``config.seed``: different postures."""
 
 
 def suitcase_sdn_config(**overrides) -> SdnConfig:
-    """The image SDN's training settings (the inspection task's, with K = 2)."""
-    settings = dict(num_modes=NUM_MODES, epochs=40, batch_size=8, learning_rate=1e-3,
+    """The image SDN's training settings (the inspection task's, with K = 2, and batches of 32
+    over 12 epochs: every frame of the demonstrations is trained on)."""
+    settings = dict(num_modes=NUM_MODES, epochs=12, batch_size=32, learning_rate=1e-3,
                     temperature=TemperatureSchedule(1.0, 0.1), regulariser_weight=1.0)
     settings.update(overrides)
     return SdnConfig(**settings)
@@ -56,7 +61,7 @@ def suitcase_sdn_config(**overrides) -> SdnConfig:
 
 def suitcase_baseline_config(**overrides) -> BaselineConfig:
     """The CNN and MDN baselines: the SDN's encoder, loss and schedule, predicting goals."""
-    settings = dict(epochs=40, batch_size=8, learning_rate=1e-3, learning_rate_decay=True,
+    settings = dict(epochs=12, batch_size=32, learning_rate=1e-3, learning_rate_decay=True,
                     num_components=NUM_MODES, target="law")
     settings.update(overrides)
     return BaselineConfig(**settings)
@@ -68,10 +73,12 @@ class SuitcasePipelineConfig:
 
     ``demonstrations``: kinesthetic openings recorded; ``action_source``: what a
     demonstration's action is (see :func:`~sdn_drake.diagrams.suitcase.record_demonstrations`);
-    ``training_frames``: ``"holding"`` trains on the frames where the arm holds still after it
-    has moved (:func:`holding_frames`, from the states alone: every joint slower than
-    ``holding_speed`` rad/s, and some joint more than ``moved_distance`` rad from the episode's
-    start), where u = -kp (q - goal) - kd v holds; ``"all"`` on every frame.
+    ``training_frames``: ``"all"`` (default) trains on every frame; ``"holding"`` only on the
+    frames where the arm holds still after it has moved (:func:`holding_frames`, from the states
+    alone: every joint slower than ``holding_speed`` rad/s, and some joint more than
+    ``moved_distance`` rad from the episode's start), where u = -kp (q - goal) - kd v holds
+    whatever the motion before (the guiding hand never rests under the lip, so these frames
+    show only the goal above the case).
     ``trials``: closed-loop runs per model from new start postures, ``duration`` s each.
     """
 
@@ -79,7 +86,7 @@ class SuitcasePipelineConfig:
     num_seeds: int = 5
     demonstrations: int = 15
     action_source: str = "motion"
-    training_frames: str = "holding"
+    training_frames: str = "all"
     holding_speed: float = 0.05
     moved_distance: float = 0.05
     encoder: ImageEncoderSpec = field(default_factory=ImageEncoderSpec)
@@ -227,7 +234,7 @@ def record_stage(spec: SuitcaseSpec, config: SuitcasePipelineConfig,
     """The kinesthetic openings, rendered by the head camera, with the law family in the
     metadata."""
     demos = record_demonstrations(config.demonstrations, config.seed, spec,
-                                  action_source=config.action_source,
+                                  noise=DEMONSTRATION_NOISE, action_source=config.action_source,
                                   progress="recording" if progress else None)
     demos.metadata.update({"spec": asdict(spec), "family": config_to_dict(spec.law_family()),
                            "package_version": package_version()})
@@ -344,7 +351,9 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
                   "sim_seconds": demos.metadata["sim_seconds"],
                   "sim_seconds_per_simulated_second": demos.metadata["sim_seconds"]
                   / simulated, "time_step_s": spec.time_step,
-                  "lid_extra": LID_ANGLE},
+                  "lid_extra": LID_ANGLE,
+                  "via_noise_deg": float(np.degrees(DEMONSTRATION_NOISE.via_noise)),
+                  "goal_noise_deg": float(np.degrees(DEMONSTRATION_NOISE.goal_noise))},
             config=config_to_dict(config), timings=timings, provenance=provenance())
         write_json(work / "metrics.json", result.to_dict())
         write_text(work / "report.md", reports.suitcase_report(result, config))
