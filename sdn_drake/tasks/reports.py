@@ -252,21 +252,52 @@ def inspection_report(result, config) -> str:
 SUITCASE_TARGETS = {"restart_spread_deg": 2.0, "sdn_successes": 9}
 
 
-def suitcase_report(result, config) -> str:
+def _mode_count_lines(m: dict) -> list[str]:
+    """The suitcase's K: the curve and the choice (``modes="auto"``), or that it was set."""
+    k = m["num_modes"]
+    s = m["selection"]
+    if s is None:
+        return ["## Number of modes", "",
+                f"K = {k} was set in the config (`modes: {k}`), not chosen from the data.", ""]
+    lines = ["## Number of modes (chosen from the data, not set)", "",
+             f"K = {s['chosen']}, chosen by the held-out criterion (`{s['criterion']}`): the "
+             f"smallest K whose NLL on held-out demonstrations is within {s['tolerance']:g} "
+             "nats/sample of the best K's. Fitted on the training frames less "
+             f"{len(s['heldout_episodes'])} whole held-out episode(s) ({s['heldout_samples']} "
+             f"frames held out, {s['train_samples']} fitted); each K scored by its best restart "
+             "(lowest training NLL, no labels). The SDN restarts and the MDN use this K.", "",
+             "| K | held-out NLL | training NLL | BIC / N | modes used | restarts' held-out NLL "
+             "| seconds |", "|---|---|---|---|---|---|---|"]
+    for c in s["curve"]:
+        mark = " (chosen)" if c["num_modes"] == s["chosen"] else ""
+        lines.append(f"| {c['num_modes']}{mark} | {c['heldout_nll']:.4f} | "
+                     f"{c['train_nll']:.4f} | {c['bic_per_sample']:.4f} | {c['used_modes']} | "
+                     + ", ".join(f"{v:.4f}" for v in c["restart_heldout_nll"])
+                     + f" | {c['seconds']:.0f} |")
+    if s["chosen"] != 2:
+        lines += ["", f"The demonstrator has two phases (two hand-picked goals); the criterion "
+                  f"chose K = {s['chosen']}, and every number below is at that K (goals are "
+                  "the learned modes matched to the hand-picked ones)."]
+    return lines + [""]
+
+
+def suitcase_report(result, config, figure_names=None) -> str:
     """report.md of the suitcase pipeline, from its SuitcaseResult and config."""
     m = result.to_dict()
+    k = m["num_modes"]
     d = m["data"]
     cl = m["closed_loop"]
     opened = m["opened_angle_deg"]
-    lines = ["# Suitcase: two PD laws that open a suitcase, identified from images", "",
+    lines = ["# Suitcase: PD laws that open a suitcase, identified from images", "",
              f"Made by `sdn-drake suitcase` (seed {config.seed}, {config.num_seeds} SDN restarts "
-             f"with K = {config.sdn.num_modes}, {d['episodes']} kinesthetic demonstrations of "
+             f"with K = {k} ({'chosen by held-out NLL' if m['selection'] else 'set'}), "
+             f"{d['episodes']} kinesthetic demonstrations of "
              f"which {d['demonstrations_opened']} leave the lid past {opened:.0f}°, "
              f"{d['frames']} frames of {d['image_size']}×{d['image_size']} RGB, "
              f"{d['training_frames']} of them used for training: `{config.training_frames}`). "
              f"Demonstration actions: `{d['action_source']}`. The law is u = −kp (q − goal) − kd v with the "
              "known gains (desired accelerations through Drake's InverseDynamics); each mode's "
-             "goal is learned.", "",
+             "goal is learned.", ""] + _mode_count_lines(m) + [
              "## Identified goals", "",
              "Largest joint error (deg) of each mode's goal against the hand-picked goal the "
              "demonstrator aims at (evaluation only; the demonstrator adds Gaussian noise of "
@@ -294,7 +325,7 @@ def suitcase_report(result, config) -> str:
               "on the arm state (a perfect switch, for reference).", "",
               "| controller | successes | final lid angle per trial (deg) |", "|---|---|---|"]
     names = {"sdn": "SDN (chosen restart)", "cnn": "CNN (goal regressor)",
-             "mdn": "MDN (K = 2)", "oracle": "oracle switch, hand-picked goals"}
+             "mdn": f"MDN (K = {k})", "oracle": "oracle switch, hand-picked goals"}
     for key, label in names.items():
         t = cl[key]
         lines.append(f"| {label} | {t['successes']}/{t['trials']} | "
@@ -313,8 +344,10 @@ def suitcase_report(result, config) -> str:
                           f"(render {v['render_seconds']:.1f} s)" for k, v in cl.items()) + ".",
               "", "Stages: " + ", ".join(f"{k.replace('_s', '')} {v:.0f} s"
                                          for k, v in m["timings"].items()) + ".", "",
-              "## Figures", "",
-              "- `goals_in_image.png`: the two identified goals (tool point) drawn into a "
+              "## Figures", ""] + (
+              ["- `mode_count.png`: held-out and training NLL per K, BIC / N, the chosen K."]
+              if m["selection"] else []) + [
+              f"- `goals_in_image.png`: the {k} identified goals (tool point) drawn into a "
               "demonstration frame, with the hand-picked ones (the paper's suitcase figure).",
               "- `lid_and_mode.png`: lid angle and active mode over time, for a demonstration "
               "and for the SDN's closed loop.",

@@ -3,14 +3,16 @@ identified from kinesthetic demonstrations and camera images, then run from imag
 
 ``run_suitcase_pipeline(out, config)`` is what ``sdn-drake suitcase`` runs, as stages that
 return typed results: record kinesthetic openings in Drake (hydroelastic contact, head camera);
-train image SDN restarts on every frame (K = 2, the PD family with known gains and learned
-goals), a CNN and an
-MDN on all of them in worker processes; score the goals against the hand-picked ones and across
+choose the number of modes K on the training frames by the held-out-episode NLL
+(:mod:`sdn_drake.models.selection`; ``modes="auto"``, the default) or take it from ``modes``;
+train image SDN restarts at that K (the PD family with known gains and learned goals), a CNN
+and an MDN (K components) on the same frames in worker processes; score the goals against the hand-picked ones and across
 restarts (evaluation only; the restart is chosen by likelihood); drive the arm from the rendered
 image alone with every model, from start postures not in the demonstrations; write
 ``metrics.json``, ``report.md`` and figures into ``out`` (atomically).
 """
 
+import dataclasses
 import shutil
 import time
 from dataclasses import asdict, dataclass, field
@@ -30,6 +32,7 @@ from sdn_drake.features import ImageEncoderSpec
 from sdn_drake.files import atomic_output_dir, write_json, write_text
 from sdn_drake.laws import PidLawFamily
 from sdn_drake.models.io import package_version
+from sdn_drake.models.selection import ModeSelection, ModeSelectionConfig, select_num_modes
 from sdn_drake.models.switching import TemperatureSchedule
 from sdn_drake.models.training import BaselineConfig, SdnConfig
 from sdn_drake.policy import Policy
@@ -38,10 +41,12 @@ from sdn_drake.systems.learned import controller_for
 from sdn_drake.systems.suitcase_oracle import OracleSwitchController
 from sdn_drake.tasks import figures, reports
 from sdn_drake.tasks.common import provenance, train_and_save, train_stage
-from sdn_drake.tasks.execution import ExecutionConfig
+from sdn_drake.tasks.execution import ExecutionConfig, run_jobs
 
 NUM_MODES = 2
-"""K: the paper's two controllers (under the lip, above the case). Chosen, not identified."""
+"""The paper's two controllers (under the lip, above the case): the number of hand-picked goals
+(and of the demonstrator's phases). The models' K is ``SuitcasePipelineConfig.modes``: chosen
+from the data by default."""
 MODELS = ("sdn", "cnn", "mdn")
 TRAINING_FRAMES = ("holding", "all")
 DEMONSTRATION_NOISE = DemonstrationNoise()
@@ -58,6 +63,15 @@ def suitcase_sdn_config(**overrides) -> SdnConfig:
                     temperature=TemperatureSchedule(1.0, 0.1), regulariser_weight=1.0)
     settings.update(overrides)
     return SdnConfig(**settings)
+
+
+def suitcase_selection_config(**overrides) -> ModeSelectionConfig:
+    """The search over K (``modes="auto"``): K = 1..4, two restarts each at the SDN's epochs,
+    stopping one K past the best (K = 1, 2, 3 when 2 wins), a quarter of the episodes held
+    out, the smallest K within 0.02 nats/sample of the best held-out NLL."""
+    settings = dict(max_modes=4, restarts=2, patience=1)
+    settings.update(overrides)
+    return ModeSelectionConfig(**settings)
 
 
 def suitcase_baseline_config(**overrides) -> BaselineConfig:
@@ -80,6 +94,11 @@ class SuitcasePipelineConfig:
     ``moved_distance`` rad from the episode's start), where u = -kp (q - goal) - kd v holds
     whatever the motion before (the guiding hand never rests under the lip, so these frames
     show only the goal above the case).
+    ``modes``: ``"auto"`` (default: K chosen on the training frames by ``selection``, the
+    held-out-episode NLL of :func:`~sdn_drake.models.selection.select_num_modes`) or a whole
+    number of modes (an int, or its text); the pipeline trains the SDN restarts with that K
+    (``sdn.num_modes`` is replaced by it) and the MDN with K components
+    (``baseline.num_components``); the CNN regresses one goal per frame, whatever K.
     ``trials``: closed-loop runs per model from new start postures, ``duration`` s each.
     """
 
@@ -88,6 +107,8 @@ class SuitcasePipelineConfig:
     demonstrations: int = 15
     action_source: str = "motion"
     training_frames: str = "all"
+    modes: str = "auto"
+    selection: ModeSelectionConfig = field(default_factory=suitcase_selection_config)
     holding_speed: float = 0.05
     moved_distance: float = 0.05
     encoder: ImageEncoderSpec = field(default_factory=ImageEncoderSpec)
@@ -117,14 +138,30 @@ class SuitcasePipelineConfig:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if not self.duration > 0:
             raise ValueError(f"duration must be > 0 s, got {self.duration}")
-        if self.sdn.num_modes != NUM_MODES:
-            raise ValueError(f"sdn.num_modes must be {NUM_MODES} (the suitcase's two laws)")
+        if isinstance(self.modes, bool) or not isinstance(self.modes, (str, int)):
+            raise ValueError(f"modes must be 'auto' or a whole number >= 1, got {self.modes!r}")
+        self.modes = str(self.modes).strip()
+        if self.modes != "auto" and not (self.modes.isdigit() and int(self.modes) >= 1):
+            raise ValueError(f"modes must be 'auto' or a whole number >= 1, got "
+                             f"{self.modes!r}")
+        if not isinstance(self.selection, ModeSelectionConfig):
+            raise ValueError(f"selection must be a ModeSelectionConfig, got "
+                             f"{type(self.selection).__name__}")
+        self.selection.validate()
+
+    def at_modes(self, num_modes: int) -> "SuitcasePipelineConfig":
+        """This config with the SDN's K and the MDN's components set to ``num_modes`` (what
+        the training workers get)."""
+        return dataclasses.replace(
+            self, modes=str(num_modes),
+            sdn=dataclasses.replace(self.sdn, num_modes=num_modes),
+            baseline=dataclasses.replace(self.baseline, num_components=num_modes))
 
     @classmethod
     def quick(cls, **overrides) -> "SuitcasePipelineConfig":
-        """Small settings for CI and tests: 3 demonstrations, one restart, 4 epochs, 2 short
-        trials (a smoke test, not an identification)."""
-        settings = dict(num_seeds=1, demonstrations=3, trials=2, duration=2.0,
+        """Small settings for CI and tests: 3 demonstrations, K fixed at 2 (no search), one
+        restart, 4 epochs, 2 short trials (a smoke test, not an identification)."""
+        settings = dict(num_seeds=1, demonstrations=3, trials=2, duration=2.0, modes="2",
                         sdn=suitcase_sdn_config(epochs=4),
                         baseline=suitcase_baseline_config(epochs=4))
         settings.update(overrides)
@@ -161,8 +198,11 @@ class SuitcaseResult:
     """What the pipeline measured: ``metrics.json`` is ``asdict`` of this."""
 
     checkpoint: str
-    goals_deg: dict[str, list[list[float]]]        # "sdn" (chosen, modes ordered), "hand_picked"
-    goal_error_deg: list[float]                     # chosen SDN vs hand-picked, per mode
+    num_modes: int                                  # K the models were trained with
+    modes_chosen_by: str                            # "held-out NLL" or "config"
+    selection: dict | None                          # the K curve (asdict of ModeSelection)
+    goals_deg: dict[str, list[list[float]]]        # "sdn" (chosen, matched), "hand_picked"
+    goal_error_deg: list[float]                     # chosen SDN vs hand-picked, per goal
     restart_spread_deg: float                       # max over restarts, modes and joints
     sdn_seeds: list[GoalRestart]
     closed_loop: dict[str, ClosedLoopTrials]
@@ -178,15 +218,19 @@ class SuitcaseResult:
 
 # ----------------------------------------------------------------------------- metrics
 def match_modes(learned, reference) -> np.ndarray:
-    """The learned mode matched to each reference goal (Hungarian on max-joint distance)."""
+    """The learned mode matched to each reference goal (Hungarian on max-joint distance; with
+    fewer learned modes than reference goals, each goal's nearest mode, modes repeating)."""
     cost = np.abs(np.asarray(reference)[:, None] - np.asarray(learned)[None]).max(-1)
+    if cost.shape[1] < cost.shape[0]:
+        return cost.argmin(1)
     rows, cols = linear_sum_assignment(cost)
     return cols[np.argsort(rows)]
 
 
 def restart_spread_deg(goal_sets: list[np.ndarray]) -> float:
     """Largest deviation (deg, any joint, any mode) of a restart's goals from the restarts'
-    mean, modes matched to the first restart's."""
+    mean, modes matched to the first restart's (each a set of goals matched to the hand-picked
+    ones)."""
     aligned = np.array([g[match_modes(g, goal_sets[0])] for g in goal_sets])
     return float(np.degrees(np.abs(aligned - aligned.mean(0)).max()))
 
@@ -210,7 +254,7 @@ def training_demonstrations(demos: Demonstrations, config) -> Demonstrations:
     if config.training_frames == "all":
         return demos
     keep = holding_frames(demos, config.holding_speed, config.moved_distance)
-    if keep.sum() < NUM_MODES:
+    if keep.sum() < 2:
         raise ValueError(f"only {int(keep.sum())} holding frames (speed < "
                          f"{config.holding_speed} rad/s): record more or longer demonstrations")
     return demos.select(keep)
@@ -242,21 +286,39 @@ def record_stage(spec: SuitcaseSpec, config: SuitcasePipelineConfig,
     return demos
 
 
+def selection_stage(demos: Demonstrations, family: PidLawFamily,
+                    config: SuitcasePipelineConfig, progress: bool) -> ModeSelection:
+    """K chosen on the training frames by the held-out-episode NLL (the curve for the
+    report); the fits run as ``config.execution`` says."""
+    def map_jobs(function, jobs):
+        return run_jobs(function, jobs, config.execution,
+                        "choosing K" if progress else None, unit="fit")
+
+    def report(count):
+        if progress:
+            print(f"K = {count.num_modes}: held-out NLL {count.heldout_nll:.4f}, training "
+                  f"{count.train_nll:.4f} nats/sample, {count.used_modes} modes used",
+                  flush=True)
+    return select_num_modes(demos, family, config.encoder, config.sdn, config.selection,
+                            config.seed, map_jobs, report)
+
+
 def score_restarts(checkpoints: Path, histories: dict, demos: Demonstrations,
                    goals: np.ndarray) -> tuple[list[GoalRestart], list[np.ndarray]]:
-    """Every SDN restart's goals (modes matched to the hand-picked goals) and agreement with
-    the demonstrator's phase; the chosen one has the lowest marginal NLL (no labels)."""
+    """Every SDN restart's goals (the modes matched to the hand-picked goals) and agreement
+    with the demonstrator's phase; the chosen one has the lowest marginal NLL (no labels)."""
     rows, goal_sets = [], []
     for (kind, seed), history in histories.items():
         if kind != "sdn":
             continue
         policy = Policy(checkpoints / f"sdn_seed{seed}.npz")
-        learned = np.stack([policy.parameters(k)["reference"] for k in range(NUM_MODES)])
+        learned = np.stack([policy.parameters(k)["reference"]
+                            for k in range(policy.num_modes)])
         order = match_modes(learned, goals)
         goal_sets.append(learned[order])
         error = np.degrees(np.abs(learned[order] - goals).max(-1))
-        agreement = mode_agreement(policy.mode(demos.images), demos.teacher_mode, NUM_MODES,
-                                   NUM_MODES)
+        agreement = mode_agreement(policy.mode(demos.images), demos.teacher_mode,
+                                   policy.num_modes, NUM_MODES)
         rows.append(GoalRestart(seed, error.tolist(), float(agreement), history["final_nll"],
                                 history["seconds"]))
     min(rows, key=lambda r: r.training_nll).chosen = True
@@ -280,10 +342,11 @@ def closed_loop_stage(controllers: dict, starts: np.ndarray, spec: SuitcaseSpec,
 
 
 def figures_stage(work: Path, demos: Demonstrations, closed: Demonstrations,
-                  goals: np.ndarray, spec: SuitcaseSpec):
+                  goals: np.ndarray, spec: SuitcaseSpec,
+                  selection: ModeSelection | None = None) -> list[str]:
     sdn = Policy(work / "sdn.npz")
     mdn = Policy(work / "checkpoints" / "mdn.npz")
-    learned = np.stack([sdn.parameters(k)["reference"] for k in range(NUM_MODES)])
+    learned = np.stack([sdn.parameters(k)["reference"] for k in range(sdn.num_modes)])
     first = demos.select(demos.episode == demos.episode[0])
     frame = int(np.flatnonzero(first.teacher_mode == 1)[0])       # the tool under the lip
     figures.goals_in_image_figure(work / "goals_in_image.png", first.images[frame], goals,
@@ -295,6 +358,13 @@ def figures_stage(work: Path, demos: Demonstrations, closed: Demonstrations,
                                       first.teacher_mode, spec.control_period,
                                       ["under the lip", "opening"],
                                       [figures.MODE_COLOURS(0), figures.MODE_COLOURS(2)])
+    names = ["goals_in_image.png", "lid_and_mode.png", "switching_sequence.png"]
+    if selection is not None:
+        figures.mode_count_figure(work / "mode_count.png",
+                                  [asdict(c) for c in selection.curve], selection.chosen,
+                                  selection.criterion)
+        names.insert(0, "mode_count.png")
+    return names
 
 
 # ----------------------------------------------------------------------------- pipeline
@@ -313,8 +383,20 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
         data_path = work / "suitcase_demonstrations.npz"
         demos.save(data_path)
 
+        selection = None
+        if config.modes == "auto":
+            t0 = time.perf_counter()
+            family = spec.law_family()
+            selection = selection_stage(training_demonstrations(demos, config), family, config,
+                                        progress)
+            timings["selection_s"] = time.perf_counter() - t0
+            num_modes = selection.chosen
+        else:
+            num_modes = int(config.modes)
+        trained = config.at_modes(num_modes)
+
         t0 = time.perf_counter()
-        histories = train_stage(_train_job, config, data_path, work / "checkpoints", progress)
+        histories = train_stage(_train_job, trained, data_path, work / "checkpoints", progress)
         timings["training_s"] = time.perf_counter() - t0
         rows, goal_sets = score_restarts(work / "checkpoints", histories, demos, goals)
         chosen = next(i for i, r in enumerate(rows) if r.chosen)
@@ -331,12 +413,14 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
         loops = closed_loop_stage(controllers, starts, spec, config.duration, progress)
         timings["closed_loop_s"] = time.perf_counter() - t0
 
-        figures_stage(work, demos, loops["sdn"][1], goals, spec)
+        figure_names = figures_stage(work, demos, loops["sdn"][1], goals, spec, selection)
         timings["total_s"] = time.perf_counter() - started
         render_fps = len(demos) / max(demos.metadata["render_seconds"], 1e-9)
         simulated = len(demos) * spec.control_period
         result = SuitcaseResult(
-            checkpoint="sdn.npz",
+            checkpoint="sdn.npz", num_modes=num_modes,
+            modes_chosen_by="held-out NLL" if selection is not None else "config",
+            selection=None if selection is None else selection.to_dict(),
             goals_deg={"sdn": np.degrees(goal_sets[chosen]).tolist(),
                        "hand_picked": np.degrees(goals).tolist()},
             goal_error_deg=rows[chosen].goal_error_deg,
@@ -357,5 +441,5 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
                   "goal_noise_deg": float(np.degrees(DEMONSTRATION_NOISE.goal_noise))},
             config=config_to_dict(config), timings=timings, provenance=provenance())
         write_json(work / "metrics.json", result.to_dict())
-        write_text(work / "report.md", reports.suitcase_report(result, config))
+        write_text(work / "report.md", reports.suitcase_report(result, config, figure_names))
     return result
