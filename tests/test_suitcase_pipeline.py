@@ -1,3 +1,4 @@
+import dataclasses
 import json
 
 import numpy as np
@@ -5,13 +6,18 @@ import pytest
 from pydrake.systems.analysis import Simulator
 
 from sdn_drake.cli import main
+from sdn_drake.config import ConfigError, config_from_yaml
 from sdn_drake.diagrams.suitcase import DEFAULT_SUITCASE, build_suitcase_diagram
 from sdn_drake.models.initialisation import applicable_strategy
+from sdn_drake.models.selection import ModeSelectionConfig
 from sdn_drake.policy import Policy
 from sdn_drake.systems import LawPolicyController, SdnController, controller_for
 from sdn_drake.tasks.execution import ExecutionConfig
+from sdn_drake.tasks import reports
 from sdn_drake.tasks.suitcase import (SuitcasePipelineConfig, match_modes, restart_spread_deg,
                                       run_suitcase_pipeline)
+
+TINY_SEARCH = ModeSelectionConfig(max_modes=2, restarts=1, epochs=1, patience=1)
 
 
 @pytest.fixture(scope="module")
@@ -38,6 +44,37 @@ def test_quick_suitcase_pipeline_writes_its_report(quick_suitcase_run):
     assert on_disk["data"]["render_fps"] > 0 and on_disk["data"]["sim_seconds"] > 0
     assert "## Closed loop from images" in (out / "report.md").read_text()
     assert result.sdn_seeds[0].chosen
+    assert on_disk["num_modes"] == 2 and on_disk["selection"] is None     # quick: K set to 2
+    assert on_disk["modes_chosen_by"] == "config"
+    assert "set in the config" in (out / "report.md").read_text()
+    assert not (out / "mode_count.png").exists()
+
+
+@pytest.mark.slow
+def test_auto_modes_choose_k_before_training_and_report_the_curve(tmp_path):
+    out = tmp_path / "run"
+    config = SuitcasePipelineConfig.quick(modes="auto", selection=TINY_SEARCH, trials=1,
+                                          duration=0.5, execution=ExecutionConfig(workers=1))
+    result = run_suitcase_pipeline(out, config, progress=False)
+    metrics = json.loads((out / "metrics.json").read_text())
+    selection = metrics["selection"]
+    assert [c["num_modes"] for c in selection["curve"]] == [1, 2]
+    assert selection["criterion"] == "heldout" and len(selection["heldout_episodes"]) == 1
+    assert all(np.isfinite(c["heldout_nll"]) for c in selection["curve"])
+    k = selection["chosen"]
+    assert metrics["num_modes"] == k == result.num_modes
+    assert metrics["modes_chosen_by"] == "held-out NLL" and "selection_s" in metrics["timings"]
+    assert Policy(out / "sdn.npz").num_modes == k                 # the SDN trained at that K
+    assert Policy(out / "checkpoints" / "mdn.npz").num_modes == k   # and the MDN
+    assert metrics["config"]["modes"] == "auto"
+    report = (out / "report.md").read_text()
+    assert "chosen by the held-out criterion" in report and "mode_count.png" in report
+    assert (out / "mode_count.png").is_file()
+    assert set(metrics["closed_loop"]) == {"sdn", "cnn", "mdn", "oracle"}
+    # a K other than the demonstrator's two phases is said so in the report
+    other = dataclasses.replace(result, num_modes=3,
+                                selection=dict(result.selection, chosen=3))
+    assert "chose K = 3" in reports.suitcase_report(other, config)
 
 
 @pytest.mark.slow
@@ -62,6 +99,10 @@ def test_baselines_drive_the_same_pd_law_from_images(quick_suitcase_run):
 def test_mode_matching_and_restart_spread():
     goals = np.array([[0.0, 0.0], [1.0, 1.0]])
     np.testing.assert_array_equal(match_modes(goals[::-1], goals), [1, 0])
+    three = np.array([[5.0, 5.0], [1.0, 1.1], [0.1, 0.0]])      # K = 3: two of them matched
+    np.testing.assert_array_equal(match_modes(three, goals), [2, 1])
+    one = np.array([[0.9, 0.9]])                                   # K = 1: both goals to it
+    np.testing.assert_array_equal(match_modes(one, goals), [0, 0])
     shifted = goals + np.radians(1.0)
     assert restart_spread_deg([goals, shifted[::-1]]) == pytest.approx(0.5)
     assert applicable_strategy(DEFAULT_SUITCASE.law_family(), "auto") == "implied_goals"
@@ -72,9 +113,32 @@ def test_suitcase_config_rejects_bad_values():
         SuitcasePipelineConfig(action_source="torque")
     with pytest.raises(ValueError, match="trials must be >= 1"):
         SuitcasePipelineConfig(trials=0)
+    for bad in (0, -1, "0", "two", "2.5", 2.5, True, None):
+        with pytest.raises(ValueError, match="modes must be 'auto' or a whole number"):
+            SuitcasePipelineConfig(modes=bad)
+    with pytest.raises(ValueError, match=r"ModeSelectionConfig\.max_modes"):
+        SuitcasePipelineConfig(selection=ModeSelectionConfig(max_modes=0))
+    with pytest.raises(ValueError, match="selection must be a ModeSelectionConfig"):
+        SuitcasePipelineConfig(selection={"max_modes": 3})
+
+
+def test_suitcase_modes_default_to_auto_and_set_k_for_the_models():
+    default = SuitcasePipelineConfig()
+    assert default.modes == "auto" and default.selection.max_modes >= 2
+    assert SuitcasePipelineConfig.quick().modes == 2              # quick: no search
+    assert SuitcasePipelineConfig(modes=3).modes == 3 == SuitcasePipelineConfig(modes=" 3").modes
+    assert SuitcasePipelineConfig(modes=" auto ").modes == "auto"
+    for text, expected in (("modes: 3\n", 3), ("modes: auto\n", "auto")):
+        assert config_from_yaml(SuitcasePipelineConfig, text, "test").modes == expected
+    with pytest.raises(ConfigError, match="modes"):
+        config_from_yaml(SuitcasePipelineConfig, "modes: zero\n", "test")
+    trained = default.at_modes(3)
+    assert trained.sdn.num_modes == 3 and trained.baseline.num_components == 3
+    assert default.sdn.num_modes == 2                              # the original is unchanged
 
 
 def test_cli_prints_the_suitcase_config(capsys):
     assert main(["suitcase", "--quick", "--print-config"]) == 0
     text = capsys.readouterr().out
     assert "demonstrations: 3" in text and "action_source: motion" in text
+    assert config_from_yaml(SuitcasePipelineConfig, text, "printed").modes == 2

@@ -274,14 +274,35 @@ def _mode_count_lines(m: dict) -> list[str]:
                      f"{c['train_nll']:.4f} | {c['bic_per_sample']:.4f} | {c['used_modes']} | "
                      + ", ".join(f"{v:.4f}" for v in c["restart_heldout_nll"])
                      + f" | {c['seconds']:.0f} |")
+    largest = max(c["num_modes"] for c in s["curve"])
+    if s["chosen"] == largest == m["config"]["selection"]["max_modes"]:
+        lines += ["", f"K = {largest} is the largest K the search tried "
+                  "(`selection.max_modes`): the held-out NLL had not levelled off there."]
     if s["chosen"] != 2:
         lines += ["", f"The demonstrator has two phases (two hand-picked goals); the criterion "
-                  f"chose K = {s['chosen']}, and every number below is at that K (goals are "
-                  "the learned modes matched to the hand-picked ones)."]
+                  f"chose K = {s['chosen']}, and every number below is at that K (the goal "
+                  "errors are those of the learned modes matched to the hand-picked goals)."]
     return lines + [""]
 
 
-def suitcase_report(result, config, figure_names=None) -> str:
+def _sdn_modes_lines(m: dict) -> list[str]:
+    """Every mode of the chosen SDN: share, per-phase share, distance to the hand-picked goals."""
+    lines = ["Modes of the chosen SDN (argmax share of the demonstration frames; largest "
+              "joint distance of its goal to each hand-picked goal):", "",
+              "| mode | share | share of 'under the lip' / 'opening' frames | to the via goal "
+              "(deg) | to the goal above the case (deg) | matched to |",
+              "|---|---|---|---|---|---|"]
+    names = ["via (under the lip)", "above the case"]
+    for r in m["sdn_modes"]:
+        phase = " / ".join(f"{v:.3f}" for v in r["share_per_phase"])
+        dist = r["distance_to_goals_deg"]
+        lines.append(f"| {r['mode']} | {r['share']:.3f} | {phase} | {dist[0]:.1f} | "
+                     f"{dist[1]:.1f} | "
+                     f"{'–' if r['matched_goal'] is None else names[r['matched_goal']]} |")
+    return lines + [""]
+
+
+def suitcase_report(result, config) -> str:
     """report.md of the suitcase pipeline, from its SuitcaseResult and config."""
     m = result.to_dict()
     k = m["num_modes"]
@@ -297,7 +318,7 @@ def suitcase_report(result, config, figure_names=None) -> str:
              f"{d['training_frames']} of them used for training: `{config.training_frames}`). "
              f"Demonstration actions: `{d['action_source']}`. The law is u = −kp (q − goal) − kd v with the "
              "known gains (desired accelerations through Drake's InverseDynamics); each mode's "
-             "goal is learned.", ""] + _mode_count_lines(m) + [
+             "goal is learned.", ""] + _mode_count_lines(m) + _sdn_modes_lines(m) + [
              "## Identified goals", "",
              "Largest joint error (deg) of each mode's goal against the hand-picked goal the "
              "demonstrator aims at (evaluation only; the demonstrator adds Gaussian noise of "

@@ -57,8 +57,9 @@ with ``config.seed``: different postures."""
 
 
 def suitcase_sdn_config(**overrides) -> SdnConfig:
-    """The image SDN's training settings (the inspection task's, with K = 2, and batches of 32
-    over 12 epochs: every frame of the demonstrations is trained on)."""
+    """The image SDN's training settings (the inspection task's, batches of 32 over 12 epochs:
+    every frame of the demonstrations is trained on). ``num_modes`` here is a placeholder: the
+    pipeline trains with its ``modes`` (:meth:`SuitcasePipelineConfig.at_modes`)."""
     settings = dict(num_modes=NUM_MODES, epochs=12, batch_size=32, learning_rate=1e-3,
                     temperature=TemperatureSchedule(1.0, 0.1), regulariser_weight=1.0)
     settings.update(overrides)
@@ -96,7 +97,7 @@ class SuitcasePipelineConfig:
     show only the goal above the case).
     ``modes``: ``"auto"`` (default: K chosen on the training frames by ``selection``, the
     held-out-episode NLL of :func:`~sdn_drake.models.selection.select_num_modes`) or a whole
-    number of modes (an int, or its text); the pipeline trains the SDN restarts with that K
+    number of modes (an int; its text is read as the int); the pipeline trains the SDN restarts with that K
     (``sdn.num_modes`` is replaced by it) and the MDN with K components
     (``baseline.num_components``); the CNN regresses one goal per frame, whatever K.
     ``trials``: closed-loop runs per model from new start postures, ``duration`` s each.
@@ -107,7 +108,7 @@ class SuitcasePipelineConfig:
     demonstrations: int = 15
     action_source: str = "motion"
     training_frames: str = "all"
-    modes: str = "auto"
+    modes: str | int = "auto"
     selection: ModeSelectionConfig = field(default_factory=suitcase_selection_config)
     holding_speed: float = 0.05
     moved_distance: float = 0.05
@@ -140,10 +141,11 @@ class SuitcasePipelineConfig:
             raise ValueError(f"duration must be > 0 s, got {self.duration}")
         if isinstance(self.modes, bool) or not isinstance(self.modes, (str, int)):
             raise ValueError(f"modes must be 'auto' or a whole number >= 1, got {self.modes!r}")
-        self.modes = str(self.modes).strip()
-        if self.modes != "auto" and not (self.modes.isdigit() and int(self.modes) >= 1):
+        text = str(self.modes).strip()
+        if text != "auto" and not (text.isdigit() and int(text) >= 1):
             raise ValueError(f"modes must be 'auto' or a whole number >= 1, got "
                              f"{self.modes!r}")
+        self.modes = text if text == "auto" else int(text)
         if not isinstance(self.selection, ModeSelectionConfig):
             raise ValueError(f"selection must be a ModeSelectionConfig, got "
                              f"{type(self.selection).__name__}")
@@ -153,7 +155,7 @@ class SuitcasePipelineConfig:
         """This config with the SDN's K and the MDN's components set to ``num_modes`` (what
         the training workers get)."""
         return dataclasses.replace(
-            self, modes=str(num_modes),
+            self, modes=num_modes,
             sdn=dataclasses.replace(self.sdn, num_modes=num_modes),
             baseline=dataclasses.replace(self.baseline, num_components=num_modes))
 
@@ -161,7 +163,7 @@ class SuitcasePipelineConfig:
     def quick(cls, **overrides) -> "SuitcasePipelineConfig":
         """Small settings for CI and tests: 3 demonstrations, K fixed at 2 (no search), one
         restart, 4 epochs, 2 short trials (a smoke test, not an identification)."""
-        settings = dict(num_seeds=1, demonstrations=3, trials=2, duration=2.0, modes="2",
+        settings = dict(num_seeds=1, demonstrations=3, trials=2, duration=2.0, modes=2,
                         sdn=suitcase_sdn_config(epochs=4),
                         baseline=suitcase_baseline_config(epochs=4))
         settings.update(overrides)
@@ -203,6 +205,7 @@ class SuitcaseResult:
     selection: dict | None                          # the K curve (asdict of ModeSelection)
     goals_deg: dict[str, list[list[float]]]        # "sdn" (chosen, matched), "hand_picked"
     goal_error_deg: list[float]                     # chosen SDN vs hand-picked, per goal
+    sdn_modes: list[dict]                           # the chosen SDN's every mode (see modes_table)
     restart_spread_deg: float                       # max over restarts, modes and joints
     sdn_seeds: list[GoalRestart]
     closed_loop: dict[str, ClosedLoopTrials]
@@ -325,6 +328,24 @@ def score_restarts(checkpoints: Path, histories: dict, demos: Demonstrations,
     return rows, goal_sets
 
 
+def modes_table(policy: Policy, demos: Demonstrations, goals: np.ndarray) -> list[dict]:
+    """Every mode of an SDN: its goal (deg), its argmax share of the demonstration frames and of
+    each demonstrator phase, and the hand-picked goal it is matched to (None: unmatched)."""
+    learned = np.stack([policy.parameters(k)["reference"] for k in range(policy.num_modes)])
+    matched = {int(m): g for g, m in enumerate(match_modes(learned, goals))}
+    modes = np.asarray(policy.mode(demos.images))
+    rows = []
+    for k in range(policy.num_modes):
+        rows.append({"mode": k, "goal_deg": np.degrees(learned[k]).tolist(),
+                     "share": float(np.mean(modes == k)),
+                     "share_per_phase": [float(np.mean(modes[demos.teacher_mode == p] == k))
+                                         for p in range(NUM_MODES)],
+                     "matched_goal": matched.get(k),
+                     "distance_to_goals_deg": np.degrees(
+                         np.abs(learned[k] - goals).max(-1)).tolist()})
+    return rows
+
+
 def closed_loop_stage(controllers: dict, starts: np.ndarray, spec: SuitcaseSpec,
                       duration: float, progress: bool) -> dict[str, tuple]:
     """Every controller from every start posture, the head camera rendering; (trials summary,
@@ -392,7 +413,7 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
             timings["selection_s"] = time.perf_counter() - t0
             num_modes = selection.chosen
         else:
-            num_modes = int(config.modes)
+            num_modes = config.modes
         trained = config.at_modes(num_modes)
 
         t0 = time.perf_counter()
@@ -413,7 +434,7 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
         loops = closed_loop_stage(controllers, starts, spec, config.duration, progress)
         timings["closed_loop_s"] = time.perf_counter() - t0
 
-        figure_names = figures_stage(work, demos, loops["sdn"][1], goals, spec, selection)
+        figures_stage(work, demos, loops["sdn"][1], goals, spec, selection)
         timings["total_s"] = time.perf_counter() - started
         render_fps = len(demos) / max(demos.metadata["render_seconds"], 1e-9)
         simulated = len(demos) * spec.control_period
@@ -424,6 +445,7 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
             goals_deg={"sdn": np.degrees(goal_sets[chosen]).tolist(),
                        "hand_picked": np.degrees(goals).tolist()},
             goal_error_deg=rows[chosen].goal_error_deg,
+            sdn_modes=modes_table(Policy(work / "sdn.npz"), demos, goals),
             restart_spread_deg=restart_spread_deg(goal_sets), sdn_seeds=rows,
             closed_loop={name: loop[0] for name, loop in loops.items()},
             opened_angle_deg=float(np.degrees(spec.opened_angle)),
@@ -441,5 +463,5 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
                   "goal_noise_deg": float(np.degrees(DEMONSTRATION_NOISE.goal_noise))},
             config=config_to_dict(config), timings=timings, provenance=provenance())
         write_json(work / "metrics.json", result.to_dict())
-        write_text(work / "report.md", reports.suitcase_report(result, config, figure_names))
+        write_text(work / "report.md", reports.suitcase_report(result, config))
     return result
