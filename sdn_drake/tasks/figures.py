@@ -194,7 +194,8 @@ def switching_sequence_figure(path, sdn, mdn, test_images, teacher_modes, period
     for ax, policy, title in ((axes[0], sdn, "SDN switch probabilities (mode k)"),
                               (axes[1], mdn, "MDN mixture weights (component k)")):
         p = policy.switch_probabilities(test_images)
-        ax.stackplot(times, p.T, colors=colours[:p.shape[1]],
+        extra = [colormaps["tab10"](k) for k in range(p.shape[1] - len(colours))]
+        ax.stackplot(times, p.T, colors=(colours + extra)[:p.shape[1]],
                      labels=[f"{k}" for k in range(p.shape[1])])
         ax.set_ylabel("weight")
         ax.set_title(title)
@@ -278,8 +279,8 @@ def lid_and_mode_figure(path, demonstration, closed_loop, sdn, opened_deg: float
         else:
             bottom.step(rec.time, rec.teacher_mode, where="post", color="#d95f02", lw=1.5,
                         label="mode applied")
-        bottom.set_yticks([0, 1])
-        bottom.set_ylim(-0.3, 1.3)
+        bottom.set_yticks(range(max(2, sdn.num_modes)))
+        bottom.set_ylim(-0.3, max(2, sdn.num_modes) - 0.7)
         bottom.set_ylabel("mode")
         bottom.set_xlabel("time (s)")
         bottom.legend(loc="center right", fontsize=8)
