@@ -6,9 +6,10 @@ return typed results: record kinesthetic openings in Drake (hydroelastic contact
 choose the number of modes K on the training frames by the held-out-episode NLL
 (:mod:`sdn_drake.models.selection`; ``modes="auto"``, the default) or take it from ``modes``;
 train image SDN restarts at that K (the PD family with known gains and learned goals), a CNN
-and an MDN (K components) on the same frames in worker processes; score the goals against the hand-picked ones and across
-restarts (evaluation only; the restart is chosen by likelihood); drive the arm from the rendered
-image alone with every model, from start postures not in the demonstrations; write
+and an MDN (K components) on the same frames in worker processes; score the goals against the
+hand-picked ones and across restarts (evaluation only; the restart is chosen by likelihood);
+drive the arm from the rendered image alone with every model, from start postures not in the
+demonstrations; write
 ``metrics.json``, ``report.md`` and figures into ``out`` (atomically).
 """
 
