@@ -122,9 +122,9 @@ def test_suitcase_config_rejects_bad_values():
         SuitcasePipelineConfig(selection={"max_modes": 3})
 
 
-def test_suitcase_modes_default_to_auto_and_set_k_for_the_models():
+def test_suitcase_modes_default_to_two_and_set_k_for_the_models():
     default = SuitcasePipelineConfig()
-    assert default.modes == "auto" and default.selection.max_modes >= 2
+    assert default.modes == 2 and default.selection.max_modes >= 2
     assert SuitcasePipelineConfig.quick().modes == 2              # quick: no search
     assert SuitcasePipelineConfig(modes=3).modes == 3 == SuitcasePipelineConfig(modes=" 3").modes
     assert SuitcasePipelineConfig(modes=" auto ").modes == "auto"

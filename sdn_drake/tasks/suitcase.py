@@ -4,7 +4,8 @@ identified from kinesthetic demonstrations and camera images, then run from imag
 ``run_suitcase_pipeline(out, config)`` is what ``sdn-drake suitcase`` runs, as stages that
 return typed results: record kinesthetic openings in Drake (hydroelastic contact, head camera);
 choose the number of modes K on the training frames by the held-out-episode NLL
-(:mod:`sdn_drake.models.selection`; ``modes="auto"``, the default) or take it from ``modes``;
+(:mod:`sdn_drake.models.selection`; ``modes="auto"``) or take it from ``modes`` (default 2,
+the paper's two controllers: the search picks 4, and at 4 the closed loop fails; see the README);
 train image SDN restarts at that K (the PD family with known gains and learned goals), a CNN
 and an MDN (K components) on the same frames in worker processes; score the goals against the
 hand-picked ones and across restarts (evaluation only; the restart is chosen by likelihood);
@@ -96,9 +97,9 @@ class SuitcasePipelineConfig:
     ``moved_distance`` rad from the episode's start), where u = -kp (q - goal) - kd v holds
     whatever the motion before (the guiding hand never rests under the lip, so these frames
     show only the goal above the case).
-    ``modes``: ``"auto"`` (default: K chosen on the training frames by ``selection``, the
-    held-out-episode NLL of :func:`~sdn_drake.models.selection.select_num_modes`) or a whole
-    number of modes (an int; its text is read as the int); the pipeline trains the SDN restarts with that K
+    ``modes``: a whole number of modes (default 2; its text is read as the int) or ``"auto"``
+    (K chosen on the training frames by ``selection``, the held-out-episode NLL of
+    :func:`~sdn_drake.models.selection.select_num_modes`); the pipeline trains the SDN restarts with that K
     (``sdn.num_modes`` is replaced by it) and the MDN with K components
     (``baseline.num_components``); the CNN regresses one goal per frame, whatever K.
     ``trials``: closed-loop runs per model from new start postures, ``duration`` s each.
@@ -109,7 +110,7 @@ class SuitcasePipelineConfig:
     demonstrations: int = 15
     action_source: str = "motion"
     training_frames: str = "all"
-    modes: str | int = "auto"
+    modes: str | int = 2
     selection: ModeSelectionConfig = field(default_factory=suitcase_selection_config)
     holding_speed: float = 0.05
     moved_distance: float = 0.05
