@@ -225,9 +225,12 @@ class PidLawFamily:
         only when the family has an integral term.
         """
         e = np.asarray(q) - params["reference"]
-        mask = self.wrap_mask
-        if mask.any():
-            e = np.where(mask, wrap_angle(e), e)
+        # (The one-setting-for-all-joints cases skip the per-joint mask: this runs at every
+        # controller step, where each numpy call costs about a microsecond.)
+        if self.wrap_joints:
+            e = np.where(self.wrap_mask, wrap_angle(e), e)
+        elif self.wrap_error:
+            e = wrap_angle(e)
         u = params["kp"] * e + params["kd"] * np.asarray(v)
         if self.has_integral:
             if history_sum is None or history_count is None:
@@ -239,6 +242,10 @@ class PidLawFamily:
 
     def saturate(self, u):
         """Clips an action to the actuator limits, joint by joint (numpy or torch)."""
+        if not self.action_limits and self.action_limit is None:
+            return u
+        if not self.action_limits and isinstance(u, np.ndarray):
+            return np.clip(u, -self.action_limit, self.action_limit)
         limits = self.limit_vector
         if limits is None:
             return u

@@ -82,7 +82,7 @@ class SampledLawController(LeafSystem):
 
     def _update(self, context, discrete_state, advance_history=True):
         x = self.state_input_port.Eval(context)
-        if not np.all(np.isfinite(x)):
+        if not np.isfinite(x).all():
             raise ValueError(f"{type(self).__name__} {self.get_name()!r}: input port 'state' "
                              f"holds NaN or inf: {x}")
         n = self._n
