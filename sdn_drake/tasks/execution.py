@@ -106,13 +106,25 @@ def _init_worker(parent: int):
     threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True).start()
 
 
+def _in_order(futures, progress, unit):
+    """The futures in job order, with a progress bar that counts them as they finish (a long
+    first job does not hold the bar at 0 while the others complete)."""
+    bar = tqdm(total=len(futures), desc=progress, disable=progress is None, unit=unit)
+    for future in futures:
+        future.add_done_callback(lambda _: bar.update())
+    try:
+        yield from futures
+    finally:
+        bar.close()
+
+
 def _local_jobs(function, jobs, execution, progress, unit):
     pool = ProcessPoolExecutor(max_workers=execution.workers,
                                mp_context=multiprocessing.get_context("spawn"),
                                initializer=_init_worker, initargs=(os.getpid(),))
     try:
         futures = [pool.submit(function, *job) for job in jobs]
-        for future in tqdm(futures, desc=progress, disable=progress is None, unit=unit):
+        for future in _in_order(futures, progress, unit):
             yield future.result()
     except BaseException:
         for process in list(getattr(pool, "_processes", {}).values()):
@@ -174,7 +186,7 @@ def _ray_jobs(function, jobs, execution, progress, unit):
         # Waiting on futures, not in ray.get: a signal handler's exception (the CLI's
         # Interrupted) raised inside ray.get's own signal check comes out as a SystemError.
         futures = [ref.future() for ref in refs]
-        for future in tqdm(futures, desc=progress, disable=progress is None, unit=unit):
+        for future in _in_order(futures, progress, unit):
             try:
                 result = future.result()
             except ray.exceptions.RayTaskError as err:
