@@ -13,10 +13,11 @@ from sdn_drake.analysis.plant_modes import analyse_plant_modes
 from sdn_drake.cli import main
 from sdn_drake.config import dump_config, load_config
 from sdn_drake.diagrams.plant import load_plant
+from sdn_drake.features import StateEncoderSpec
 from sdn_drake.laws import PidLawFamily
 from sdn_drake.models.io import save_model
 from sdn_drake.models.selection import (ModeCount, ModeSelectionConfig, choose_num_modes,
-                                        drop_unused_modes, split_episodes)
+                                        drop_unused_modes, select_num_modes, split_episodes)
 from sdn_drake.models.training import SdnConfig, TrainingData, train_sdn
 from sdn_drake.systems import SdnController
 from sdn_drake.tasks.execution import ExecutionConfig
@@ -33,6 +34,38 @@ def test_criteria_pick_the_smallest_k_that_is_within_tolerance_or_least_bic():
     assert choose_num_modes(curve, "heldout", 0.02) == 2
     assert choose_num_modes(curve, "heldout", 0.0) == 4
     assert choose_num_modes(curve, "bic", 0.02) == 3
+
+
+def test_closed_loop_criterion_takes_the_smallest_k_within_a_fraction_of_the_best_error():
+    curve = [_count(1, 5.0), _count(2, 1.0), _count(3, 0.9), _count(4, 0.8)]
+    for count, error in zip(curve, [1.0, 0.5, 0.48, 0.6]):
+        count.closed_loop_error = error
+    assert choose_num_modes(curve, "closed_loop", 0.1) == 2     # 0.5 <= 1.1 * 0.48
+    assert choose_num_modes(curve, "closed_loop", 0.0) == 3
+    with pytest.raises(ValueError, match="closed_loop_tolerance"):
+        ModeSelectionConfig(closed_loop_tolerance=-0.1)
+
+
+def _rollout_error_least_at_two_modes(model, heldout):
+    """A stand-in for a closed loop (picklable): its error is least at K = 2."""
+    assert len(heldout) > 0
+    return 1.0 + abs(model.num_modes - 2)
+
+
+def test_closed_loop_selection_scores_every_k_by_its_rollout_and_needs_one():
+    system = testing_systems.rotor_tour()
+    demos = testing_systems.demonstrations(system, 300, seed=3)
+    selection = ModeSelectionConfig(criterion="closed_loop", max_modes=4, restarts=2,
+                                    patience=1)
+    config = SdnConfig(num_modes=1, epochs=1)
+    with pytest.raises(ValueError, match="needs a rollout"):
+        select_num_modes(demos, system.family, StateEncoderSpec(), config, selection)
+    result = select_num_modes(demos, system.family, StateEncoderSpec(), config, selection,
+                              rollout=_rollout_error_least_at_two_modes)
+    assert result.chosen == 2 and result.criterion == "closed_loop"
+    assert [c.num_modes for c in result.curve] == [1, 2, 3]      # stops one K past the best
+    assert [c.closed_loop_error for c in result.curve] == [2.0, 1.0, 2.0]
+    assert all(c.restart_closed_loop_error == [c.closed_loop_error] * 2 for c in result.curve)
 
 
 def test_split_holds_out_whole_episodes():

@@ -17,7 +17,8 @@ from sdn_drake.tasks import reports
 from sdn_drake.tasks.suitcase import (SuitcasePipelineConfig, match_modes, restart_spread_deg,
                                       run_suitcase_pipeline)
 
-TINY_SEARCH = ModeSelectionConfig(max_modes=2, restarts=1, epochs=1, patience=1)
+TINY_SEARCH = ModeSelectionConfig(max_modes=2, restarts=1, epochs=1, patience=1,
+                                  criterion="closed_loop")
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +44,10 @@ def test_quick_suitcase_pipeline_writes_its_report(quick_suitcase_run):
     assert np.array(on_disk["goals_deg"]["sdn"]).shape == (2, 8)
     assert on_disk["data"]["render_fps"] > 0 and on_disk["data"]["sim_seconds"] > 0
     assert "## Closed loop from images" in (out / "report.md").read_text()
-    assert result.sdn_seeds[0].chosen
+    assert result.sdn_seeds[0].chosen and on_disk["config"]["restart_choice"] == "closed_loop"
+    assert np.isfinite(result.sdn_seeds[0].tracking_error) and "restart_choice_s" in \
+        on_disk["timings"]
+    assert "its closed-loop error on the demonstrations" in (out / "report.md").read_text()
     assert on_disk["num_modes"] == 2 and on_disk["selection"] is None     # quick: K set to 2
     assert on_disk["modes_chosen_by"] == "config"
     assert "set in the config" in (out / "report.md").read_text()
@@ -59,16 +63,18 @@ def test_auto_modes_choose_k_before_training_and_report_the_curve(tmp_path):
     metrics = json.loads((out / "metrics.json").read_text())
     selection = metrics["selection"]
     assert [c["num_modes"] for c in selection["curve"]] == [1, 2]
-    assert selection["criterion"] == "heldout" and len(selection["heldout_episodes"]) == 1
+    assert selection["criterion"] == "closed_loop" and len(selection["heldout_episodes"]) == 1
     assert all(np.isfinite(c["heldout_nll"]) for c in selection["curve"])
+    assert all(np.isfinite(c["closed_loop_error"]) and len(c["restart_closed_loop_error"]) == 1
+               for c in selection["curve"])
     k = selection["chosen"]
     assert metrics["num_modes"] == k == result.num_modes
-    assert metrics["modes_chosen_by"] == "held-out NLL" and "selection_s" in metrics["timings"]
+    assert metrics["modes_chosen_by"] == "closed_loop" and "selection_s" in metrics["timings"]
     assert Policy(out / "sdn.npz").num_modes == k                 # the SDN trained at that K
     assert Policy(out / "checkpoints" / "mdn.npz").num_modes == k   # and the MDN
     assert metrics["config"]["modes"] == "auto"
     report = (out / "report.md").read_text()
-    assert "chosen by the held-out criterion" in report and "mode_count.png" in report
+    assert "chosen by the `closed_loop` criterion" in report and "mode_count.png" in report
     assert (out / "mode_count.png").is_file()
     assert set(metrics["closed_loop"]) == {"sdn", "cnn", "mdn", "oracle"}
     # a K other than the demonstrator's two phases is said so in the report
@@ -111,6 +117,8 @@ def test_mode_matching_and_restart_spread():
 def test_suitcase_config_rejects_bad_values():
     with pytest.raises(ValueError, match="action_source"):
         SuitcasePipelineConfig(action_source="torque")
+    with pytest.raises(ValueError, match="restart_choice"):
+        SuitcasePipelineConfig(restart_choice="best")
     with pytest.raises(ValueError, match="trials must be >= 1"):
         SuitcasePipelineConfig(trials=0)
     for bad in (0, -1, "0", "two", "2.5", 2.5, True, None):
@@ -122,9 +130,10 @@ def test_suitcase_config_rejects_bad_values():
         SuitcasePipelineConfig(selection={"max_modes": 3})
 
 
-def test_suitcase_modes_default_to_two_and_set_k_for_the_models():
+def test_suitcase_modes_are_chosen_in_closed_loop_by_default_and_set_k_for_the_models():
     default = SuitcasePipelineConfig()
-    assert default.modes == 2 and default.selection.max_modes >= 2
+    assert default.modes == "auto" and default.selection.max_modes >= 2
+    assert default.selection.criterion == "closed_loop" and default.restart_choice == "closed_loop"
     assert SuitcasePipelineConfig.quick().modes == 2              # quick: no search
     assert SuitcasePipelineConfig(modes=3).modes == 3 == SuitcasePipelineConfig(modes=" 3").modes
     assert SuitcasePipelineConfig(modes=" auto ").modes == "auto"

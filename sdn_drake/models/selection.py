@@ -2,11 +2,20 @@
 
 For K = 1, 2, ... up to ``max_modes`` SDNs are fitted (``restarts`` seeds each) on the
 demonstrations less some held-out *episodes* (or pieces of one long episode); each K is scored
-by its best restart (lowest training NLL: no labels) on the held-out episodes. The chosen K is
+on the held-out episodes by its best restart (no labels: the lowest training NLL; for
+``closed_loop`` the least closed-loop error, as restarts that tie on likelihood can drive
+differently). The chosen K is
 
 - ``criterion="heldout"`` (default): the smallest K whose held-out NLL (nats per sample) is
   within ``tolerance`` of the best K's: a mode must earn its keep on unseen episodes;
-- ``criterion="bic"``: the K of least BIC = 2 N NLL_train + p log N (p: the SDN's parameters).
+- ``criterion="bic"``: the K of least BIC = 2 N NLL_train + p log N (p: the SDN's parameters);
+- ``criterion="closed_loop"``: the smallest K whose closed-loop error on the held-out episodes is
+  within ``closed_loop_tolerance`` (a fraction) of the best K's. The error comes from a
+  ``rollout(model, heldout)`` callable that the caller supplies, since only it can run the model
+  on its plant: the suitcase pipeline drives the arm from each held-out episode's first posture,
+  from rendered images, and measures how far the arm strays from the demonstration
+  (:func:`sdn_drake.tasks.suitcase.heldout_tracking_error`). A mode must then earn its keep in
+  closed loop, where a behaviour-cloned controller is used, not only frame by frame.
 
 The search stops once K is ``patience`` past the K the criterion picks so far. After the
 final fit, modes that no demonstration uses (argmax share below ``min_usage``) are dropped by
@@ -28,7 +37,7 @@ from sdn_drake.models.networks import SwitchingDensityNetwork
 from sdn_drake.models.training import (SdnConfig, TrainingData, mean_negative_log_likelihood,
                                        predict_modes, train_sdn)
 
-CRITERIA = ("heldout", "bic")
+CRITERIA = ("heldout", "bic", "closed_loop")
 
 
 @dataclass
@@ -40,8 +49,10 @@ class ModeSelectionConfig:
         restarts: seeds per K in the search.
         epochs: training epochs of each search fit (0: the SdnConfig's).
         holdout_fraction: share of the episodes held out to score each K (at least one).
-        criterion: "heldout" or "bic".
+        criterion: "heldout", "bic" or "closed_loop".
         tolerance: nats per sample by which a larger K must beat a smaller one (held-out).
+        closed_loop_tolerance: the fraction of the best K's closed-loop error by which a
+            smaller K may fall short and still be chosen (closed_loop).
         patience: further K tried after the best one before the search stops.
         min_usage: a mode assigned (argmax) fewer than this share of the demonstrations is
             unused and dropped.
@@ -53,6 +64,7 @@ class ModeSelectionConfig:
     holdout_fraction: float = 0.25
     criterion: str = "heldout"
     tolerance: float = 0.02
+    closed_loop_tolerance: float = 0.1
     patience: int = 2
     min_usage: float = 0.005
 
@@ -71,6 +83,9 @@ class ModeSelectionConfig:
         if self.criterion not in CRITERIA:
             raise ValueError(f"ModeSelectionConfig.criterion must be one of {CRITERIA}, got "
                              f"{self.criterion!r}")
+        if not self.closed_loop_tolerance >= 0:
+            raise ValueError(f"ModeSelectionConfig.closed_loop_tolerance must be >= 0, got "
+                             f"{self.closed_loop_tolerance}")
         if not (self.tolerance >= 0 and 0 <= self.min_usage < 1):
             raise ValueError("ModeSelectionConfig.tolerance must be >= 0 and min_usage in "
                              "[0, 1)")
@@ -78,7 +93,8 @@ class ModeSelectionConfig:
 
 @dataclass
 class ModeCount:
-    """The score of one K: its best restart (by training NLL) and every restart's NLLs."""
+    """The score of one K: its best restart (by training NLL; by closed-loop error for the
+    closed_loop criterion) and every restart's scores."""
 
     num_modes: int
     train_nll: float            # nats per sample, best restart
@@ -88,6 +104,8 @@ class ModeCount:
     restart_train_nll: list[float] = field(default_factory=list)
     restart_heldout_nll: list[float] = field(default_factory=list)
     seconds: float = 0.0
+    closed_loop_error: float | None = None      # the rollout's error, best restart (closed_loop)
+    restart_closed_loop_error: list[float] = field(default_factory=list)
 
 
 @dataclass
@@ -137,24 +155,31 @@ def num_parameters(model: torch.nn.Module) -> int:
 
 def fit_and_score(train: Demonstrations, heldout: Demonstrations, everything: Demonstrations,
                   family: PidLawFamily, encoder, config: SdnConfig, seed: int,
-                  min_usage: float) -> dict:
-    """One search fit (a worker job): trains on ``train``, scores on ``heldout``; returns
-    plain numbers (no model)."""
+                  min_usage: float, rollout: Callable | None = None) -> dict:
+    """One search fit (a worker job): trains on ``train``, scores on ``heldout`` (and, given
+    ``rollout``, in closed loop: ``rollout(model, heldout)``); returns plain numbers (no
+    model)."""
     t0 = time.perf_counter()
     model, history = train_sdn(train, family, encoder, config, seed)
     heldout_nll = mean_negative_log_likelihood(model, TrainingData(heldout, family, encoder))
     shares = usage(model, TrainingData(everything, family, encoder))
     bic = 2 * len(train) * history["final_nll"] + num_parameters(model) * math.log(len(train))
+    closed_loop_error = None if rollout is None else float(rollout(model, heldout))
     return {"num_modes": config.num_modes, "seed": seed, "train_nll": history["final_nll"],
             "heldout_nll": heldout_nll, "bic_per_sample": bic / len(train),
             "used_modes": int(np.sum(shares >= min_usage)),
-            "seconds": time.perf_counter() - t0}
+            "closed_loop_error": closed_loop_error, "seconds": time.perf_counter() - t0}
 
 
 def choose_num_modes(curve: list[ModeCount], criterion: str, tolerance: float) -> int:
-    """The K the criterion picks from a curve (see the module docstring)."""
+    """The K the criterion picks from a curve (see the module docstring); ``tolerance`` is the
+    criterion's: nats per sample (heldout), a fraction of the best error (closed_loop)."""
     if criterion == "bic":
         return min(curve, key=lambda c: c.bic_per_sample).num_modes
+    if criterion == "closed_loop":
+        best = min(c.closed_loop_error for c in curve)
+        return min(c.num_modes for c in curve
+                   if c.closed_loop_error <= best * (1 + tolerance))
     best = min(c.heldout_nll for c in curve)
     return min(c.num_modes for c in curve if c.heldout_nll <= best + tolerance)
 
@@ -166,14 +191,24 @@ def _serial(function: Callable, jobs: Iterable[tuple]):
 
 def select_num_modes(demos: Demonstrations, family: PidLawFamily, encoder, config: SdnConfig,
                      selection: ModeSelectionConfig, seed: int = 0,
-                     map_jobs: Callable = _serial, on_count: Callable | None = None
-                     ) -> ModeSelection:
+                     map_jobs: Callable = _serial, on_count: Callable | None = None,
+                     rollout: Callable | None = None) -> ModeSelection:
     """Fits K = 1, 2, ... (``selection.restarts`` seeds each, seeds ``seed``, ``seed + 1``,
     ...) and returns the curve and the chosen K.
 
     ``map_jobs(function, jobs)`` yields ``function(*job)`` in order (default: serially; the
-    pipeline passes its worker pool). ``on_count(ModeCount)`` is called after each K.
+    pipeline passes its worker pool, so ``rollout`` must pickle: a module-level function or a
+    ``functools.partial`` of one). ``on_count(ModeCount)`` is called after each K.
+    ``rollout(model, heldout) -> float`` (the closed-loop error of a trained SDN on the
+    held-out episodes) is needed by ``criterion="closed_loop"`` and recorded for any criterion.
     """
+    if selection.criterion == "closed_loop" and rollout is None:
+        raise ValueError("ModeSelectionConfig.criterion 'closed_loop' needs a rollout (a task "
+                         "that runs the model on its plant, as the suitcase pipeline does); "
+                         "use 'heldout' or 'bic' here")
+    tolerance = (selection.closed_loop_tolerance if selection.criterion == "closed_loop"
+                 else selection.tolerance)
+    restart_score = "closed_loop_error" if selection.criterion == "closed_loop" else "train_nll"
     train, heldout, held = split_episodes(demos, selection.holdout_fraction, seed)
     epochs = selection.epochs or config.epochs
     curve: list[ModeCount] = []
@@ -183,21 +218,22 @@ def select_num_modes(demos: Demonstrations, family: PidLawFamily, encoder, confi
         settings.init_candidates = max(settings.init_candidates, k)
         settings.mode_prior = None
         jobs = [(train, heldout, demos, family, encoder, settings, seed + r,
-                 selection.min_usage) for r in range(selection.restarts)]
+                 selection.min_usage, rollout) for r in range(selection.restarts)]
         results = list(map_jobs(fit_and_score, jobs))
-        best = min(results, key=lambda r: r["train_nll"])
+        best = min(results, key=lambda r: r[restart_score])
         count = ModeCount(k, best["train_nll"], best["heldout_nll"], best["bic_per_sample"],
                           best["used_modes"], [r["train_nll"] for r in results],
                           [r["heldout_nll"] for r in results],
-                          float(sum(r["seconds"] for r in results)))
+                          float(sum(r["seconds"] for r in results)),
+                          best["closed_loop_error"],
+                          [r["closed_loop_error"] for r in results if rollout is not None])
         curve.append(count)
         if on_count is not None:
             on_count(count)
-        if k - choose_num_modes(curve, selection.criterion, selection.tolerance) \
-                >= selection.patience:
+        if k - choose_num_modes(curve, selection.criterion, tolerance) >= selection.patience:
             break
-    chosen = choose_num_modes(curve, selection.criterion, selection.tolerance)
-    return ModeSelection(chosen, selection.criterion, selection.tolerance, curve,
+    chosen = choose_num_modes(curve, selection.criterion, tolerance)
+    return ModeSelection(chosen, selection.criterion, tolerance, curve,
                          len(train), len(heldout), [int(e) for e in held])
 
 

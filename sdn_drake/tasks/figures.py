@@ -322,19 +322,31 @@ def _mode_colours(num_modes: int) -> ListedColormap:
 
 
 def mode_count_figure(path, curve: list[dict], chosen: int, criterion: str):
-    """The K-selection curve: held-out and training NLL per sample (nats), BIC per sample."""
+    """The K-selection curve: held-out and training NLL per sample (nats); beside it the
+    closed-loop error on the held-out episodes (rad: best restart, and every restart) where
+    the search measured it, else BIC per sample."""
     fig = Figure(figsize=(10, 3.6), constrained_layout=True)
     axes = fig.subplots(1, 2)
     ks = [c["num_modes"] for c in curve]
     axes[0].plot(ks, [c["heldout_nll"] for c in curve], "o-", label="held-out episodes")
     axes[0].plot(ks, [c["train_nll"] for c in curve], "s--", label="training episodes")
-    axes[1].plot(ks, [c["bic_per_sample"] for c in curve], "o-", color="k")
-    for ax, title in zip(axes, ("NLL per sample (nats), best restart", "BIC / N")):
+    if all(c.get("closed_loop_error") is not None for c in curve):
+        for c in curve:
+            errors = c["restart_closed_loop_error"]
+            axes[1].plot([c["num_modes"]] * len(errors), errors, ".", color="0.6",
+                         label="every restart" if c is curve[0] else None)
+        axes[1].plot(ks, [c["closed_loop_error"] for c in curve], "o-", color="k",
+                     label="best restart")
+        right = "closed-loop error on held-out episodes (rad)"
+    else:
+        axes[1].plot(ks, [c["bic_per_sample"] for c in curve], "o-", color="k")
+        right = "BIC / N"
+    for ax, title in zip(axes, ("NLL per sample (nats), best restart", right)):
         ax.axvline(chosen, color="tab:red", lw=1, label=f"chosen K = {chosen} ({criterion})")
         ax.set_xlabel("number of modes K")
         ax.set_title(title)
         ax.set_xticks(ks)
-    axes[0].legend(fontsize=8)
+        ax.legend(fontsize=8)
     _save(fig, path)
 
 

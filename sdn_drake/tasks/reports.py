@@ -259,25 +259,35 @@ def _mode_count_lines(m: dict) -> list[str]:
     if s is None:
         return ["## Number of modes", "",
                 f"K = {k} was set in the config (`modes: {k}`), not chosen from the data.", ""]
+    closed = s["criterion"] == "closed_loop"
+    rule = (f"the smallest K whose closed-loop error on the held-out demonstrations is within "
+            f"{100 * s['tolerance']:g} % of the best K's (the arm driven from each held-out "
+            "episode's first posture from the rendered images; the error is the mean over "
+            "frames of the largest joint distance from the demonstrated arm, rad)" if closed
+            else f"the smallest K whose NLL on held-out demonstrations is within "
+            f"{s['tolerance']:g} nats/sample of the best K's")
+    best = "least closed-loop error" if closed else "lowest training NLL"
     lines = ["## Number of modes (chosen from the data, not set)", "",
-             f"K = {s['chosen']}, chosen by the held-out criterion (`{s['criterion']}`): the "
-             f"smallest K whose NLL on held-out demonstrations is within {s['tolerance']:g} "
-             "nats/sample of the best K's. Fitted on the training frames less "
-             f"{len(s['heldout_episodes'])} whole held-out episode(s) ({s['heldout_samples']} "
-             f"frames held out, {s['train_samples']} fitted); each K scored by its best restart "
-             "(lowest training NLL, no labels). The SDN restarts and the MDN use this K.", "",
-             "| K | held-out NLL | training NLL | BIC / N | modes used | restarts' held-out NLL "
-             "| seconds |", "|---|---|---|---|---|---|---|"]
+             f"K = {s['chosen']}, chosen by the `{s['criterion']}` criterion: {rule}. Fitted "
+             f"on the training frames less {len(s['heldout_episodes'])} whole held-out "
+             f"episode(s) ({s['heldout_samples']} frames held out, {s['train_samples']} "
+             f"fitted); each K scored by its best restart ({best}, no labels). The SDN restarts "
+             "and the MDN use this K.", "",
+             "| K | closed-loop error (rad) | restarts' closed-loop errors | held-out NLL | "
+             "training NLL | modes used | seconds |", "|---|---|---|---|---|---|---|"]
     for c in s["curve"]:
         mark = " (chosen)" if c["num_modes"] == s["chosen"] else ""
-        lines.append(f"| {c['num_modes']}{mark} | {c['heldout_nll']:.4f} | "
-                     f"{c['train_nll']:.4f} | {c['bic_per_sample']:.4f} | {c['used_modes']} | "
-                     + ", ".join(f"{v:.4f}" for v in c["restart_heldout_nll"])
-                     + f" | {c['seconds']:.0f} |")
+        errors = c["restart_closed_loop_error"]
+        lines.append(f"| {c['num_modes']}{mark} | "
+                     + ("–" if c["closed_loop_error"] is None
+                        else f"{c['closed_loop_error']:.3f}") + " | "
+                     + (", ".join(f"{v:.3f}" for v in errors) if errors else "–")
+                     + f" | {c['heldout_nll']:.4f} | {c['train_nll']:.4f} | "
+                     f"{c['used_modes']} | {c['seconds']:.0f} |")
     largest = max(c["num_modes"] for c in s["curve"])
     if s["chosen"] == largest == m["config"]["selection"]["max_modes"]:
         lines += ["", f"K = {largest} is the largest K the search tried "
-                  "(`selection.max_modes`): the held-out NLL had not levelled off there."]
+                  "(`selection.max_modes`): the criterion had not levelled off there."]
     if s["chosen"] != 2:
         lines += ["", f"The demonstrator has two phases (two hand-picked goals); the criterion "
                   f"chose K = {s['chosen']}, and every number below is at that K (the goal "
@@ -311,7 +321,9 @@ def suitcase_report(result, config) -> str:
     opened = m["opened_angle_deg"]
     lines = ["# Suitcase: PD laws that open a suitcase, identified from images", "",
              f"Made by `sdn-drake suitcase` (seed {config.seed}, {config.num_seeds} SDN restarts "
-             f"with K = {k} ({'chosen by held-out NLL' if m['selection'] else 'set'}), "
+             f"with K = {k} ("
+             + (f"chosen by the `{m['modes_chosen_by']}` criterion" if m['selection'] else 'set')
+             + "), "
              f"{d['episodes']} kinesthetic demonstrations of "
              f"which {d['demonstrations_opened']} leave the lid past {opened:.0f}°, "
              f"{d['frames']} frames of {d['image_size']}×{d['image_size']} RGB, "
@@ -326,12 +338,19 @@ def suitcase_report(result, config) -> str:
              "the case) per joint and episode), and agreement of the argmax mode with the "
              "demonstrator's phase:", "",
              "| seed | under the lip (deg) | above the case (deg) | phase agreement | "
-             "training NLL | seconds | chosen |", "|---|---|---|---|---|---|---|"]
+             "training NLL | closed-loop error on the demonstrations (rad) | seconds | chosen |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in m["sdn_seeds"]:
         e = r["goal_error_deg"]
+        tracking = "–" if r["tracking_error"] is None else f"{r['tracking_error']:.3f}"
         lines.append(f"| {r['seed']} | {e[0]:.2f} | {e[1]:.2f} | {r['phase_agreement']:.3f} | "
-                     f"{r['training_nll']:.4f} | {r['training_seconds']:.0f} | "
+                     f"{r['training_nll']:.4f} | {tracking} | {r['training_seconds']:.0f} | "
                      f"{'yes' if r['chosen'] else ''} |")
+    lines += ["", "The restart is chosen by "
+              + ("its closed-loop error on the demonstrations (the arm driven from each "
+                 "demonstration's first posture, from images; no labels)"
+                 if config.restart_choice == "closed_loop" else "the lowest training NLL")
+              + f" (`restart_choice: {config.restart_choice}`)."]
     spread = m["restart_spread_deg"]
     lines += ["", f"Goals consistent across restarts: largest deviation of a restart's goal "
               f"from the restarts' mean {spread:.2f}° (target ≤ "

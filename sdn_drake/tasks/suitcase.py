@@ -3,19 +3,21 @@ identified from kinesthetic demonstrations and camera images, then run from imag
 
 ``run_suitcase_pipeline(out, config)`` is what ``sdn-drake suitcase`` runs, as stages that
 return typed results: record kinesthetic openings in Drake (hydroelastic contact, head camera);
-choose the number of modes K on the training frames by the held-out-episode NLL
-(:mod:`sdn_drake.models.selection`; ``modes="auto"``) or take it from ``modes`` (default 2,
-the paper's two controllers: the search picks 4, and at 4 the closed loop fails; see the README);
+choose the number of modes K on the training frames (``modes="auto"``, the default) by how
+well each K drives the arm in closed loop on held-out demonstrations
+(:mod:`sdn_drake.models.selection`, ``criterion="closed_loop"``), or take it from ``modes``;
 train image SDN restarts at that K (the PD family with known gains and learned goals), a CNN
-and an MDN (K components) on the same frames in worker processes; score the goals against the
-hand-picked ones and across restarts (evaluation only; the restart is chosen by likelihood);
-drive the arm from the rendered image alone with every model, from start postures not in the
-demonstrations; write
+and an MDN (K components) on the same frames in worker processes; choose the restart that
+imitates the demonstrations best in closed loop (no labels); score the goals against the
+hand-picked ones and across restarts (evaluation only); drive the arm from the rendered image
+alone with every model, from start postures not in the demonstrations; write
 ``metrics.json``, ``report.md`` and figures into ``out`` (atomically).
 """
 
 import dataclasses
+import functools
 import shutil
+import tempfile
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -33,7 +35,7 @@ from sdn_drake.evaluation import mode_agreement
 from sdn_drake.features import ImageEncoderSpec
 from sdn_drake.files import atomic_output_dir, write_json, write_text
 from sdn_drake.laws import PidLawFamily
-from sdn_drake.models.io import package_version
+from sdn_drake.models.io import package_version, save_model
 from sdn_drake.models.selection import ModeSelection, ModeSelectionConfig, select_num_modes
 from sdn_drake.models.switching import TemperatureSchedule
 from sdn_drake.models.training import BaselineConfig, SdnConfig
@@ -51,6 +53,7 @@ NUM_MODES = 2
 from the data by default."""
 MODELS = ("sdn", "cnn", "mdn")
 TRAINING_FRAMES = ("holding", "all")
+RESTART_CHOICES = ("closed_loop", "likelihood")
 DEMONSTRATION_NOISE = DemonstrationNoise()
 """The per-episode variation of the pipeline's kinesthetic demonstrations."""
 CLOSED_LOOP_SEED_OFFSET = 1000
@@ -69,10 +72,13 @@ def suitcase_sdn_config(**overrides) -> SdnConfig:
 
 
 def suitcase_selection_config(**overrides) -> ModeSelectionConfig:
-    """The search over K (``modes="auto"``): K = 1..4, two restarts each at the SDN's epochs,
-    stopping one K past the best (K = 1, 2, 3 when 2 wins), a quarter of the episodes held
-    out, the smallest K within 0.02 nats/sample of the best held-out NLL."""
-    settings = dict(max_modes=4, restarts=2, patience=1)
+    """The search over K (``modes="auto"``): K = 1..4, four restarts each at the SDN's epochs,
+    a quarter of the episodes held out, each K scored in closed loop by its best restart
+    (:func:`heldout_tracking_error`: the arm driven from the held-out episodes' first
+    postures, from images), the smallest K within 10 % of the best K's error, stopping one K
+    past the best (K = 1, 2, 3 when 2 wins). The held-out NLL is reported beside it; it kept
+    falling up to K = 4, where the closed loop fails (see the README)."""
+    settings = dict(max_modes=4, restarts=4, patience=1, criterion="closed_loop")
     settings.update(overrides)
     return ModeSelectionConfig(**settings)
 
@@ -97,11 +103,17 @@ class SuitcasePipelineConfig:
     ``moved_distance`` rad from the episode's start), where u = -kp (q - goal) - kd v holds
     whatever the motion before (the guiding hand never rests under the lip, so these frames
     show only the goal above the case).
-    ``modes``: a whole number of modes (default 2; its text is read as the int) or ``"auto"``
-    (K chosen on the training frames by ``selection``, the held-out-episode NLL of
-    :func:`~sdn_drake.models.selection.select_num_modes`); the pipeline trains the SDN restarts with that K
+    ``modes``: ``"auto"`` (default: K chosen on the training frames by ``selection``, in
+    closed loop on held-out episodes, :func:`~sdn_drake.models.selection.select_num_modes`)
+    or a whole number of modes (its text is read as the int); the pipeline trains the SDN
+    restarts with that K
     (``sdn.num_modes`` is replaced by it) and the MDN with K components
     (``baseline.num_components``); the CNN regresses one goal per frame, whatever K.
+    ``restart_choice``: how the SDN restart is chosen, without labels: ``"closed_loop"`` the
+    restart that imitates the demonstrations best in closed loop (:func:`tracking_error`, from
+    every demonstration's own first posture), ``"likelihood"`` the lowest training NLL. The
+    restarts' likelihoods tie (within 0.01 nats per frame of each other) while some of them
+    drive the arm to rest under the lip, so the default scores what the controller is for.
     ``trials``: closed-loop runs per model from new start postures, ``duration`` s each.
     """
 
@@ -110,7 +122,8 @@ class SuitcasePipelineConfig:
     demonstrations: int = 15
     action_source: str = "motion"
     training_frames: str = "all"
-    modes: str | int = 2
+    modes: str | int = "auto"
+    restart_choice: str = "closed_loop"
     selection: ModeSelectionConfig = field(default_factory=suitcase_selection_config)
     holding_speed: float = 0.05
     moved_distance: float = 0.05
@@ -133,6 +146,9 @@ class SuitcasePipelineConfig:
         if self.action_source not in ACTION_SOURCES:
             raise ValueError(f"action_source must be one of {ACTION_SOURCES}, got "
                              f"{self.action_source!r}")
+        if self.restart_choice not in RESTART_CHOICES:
+            raise ValueError(f"restart_choice must be one of {RESTART_CHOICES}, got "
+                             f"{self.restart_choice!r}")
         if self.training_frames not in TRAINING_FRAMES:
             raise ValueError(f"training_frames must be one of {TRAINING_FRAMES}, got "
                              f"{self.training_frames!r}")
@@ -181,6 +197,7 @@ class GoalRestart:
     phase_agreement: float             # argmax mode vs the demonstrator's phase
     training_nll: float
     training_seconds: float
+    tracking_error: float | None = None   # rad, closed loop vs the demonstrations (if scored)
     chosen: bool = False
 
 
@@ -203,7 +220,7 @@ class SuitcaseResult:
 
     checkpoint: str
     num_modes: int                                  # K the models were trained with
-    modes_chosen_by: str                            # "held-out NLL" or "config"
+    modes_chosen_by: str                            # the selection criterion, or "config"
     selection: dict | None                          # the K curve (asdict of ModeSelection)
     goals_deg: dict[str, list[list[float]]]        # "sdn" (chosen, matched), "hand_picked"
     goal_error_deg: list[float]                     # chosen SDN vs hand-picked, per goal
@@ -265,7 +282,41 @@ def training_demonstrations(demos: Demonstrations, config) -> Demonstrations:
     return demos.select(keep)
 
 
+def tracking_error(controller, demos: Demonstrations,
+                   spec: SuitcaseSpec = DEFAULT_SUITCASE) -> float:
+    """How closely ``controller`` (an image-driven arm controller) imitates ``demos`` in closed
+    loop: the arm is driven from each episode's first posture (at rest, the lid closed) from
+    the rendered images alone, for as many frames as the episode, and the error is the mean
+    over the episodes and their frames of the largest joint distance (rad; the torso lift in
+    m) between the driven arm and the demonstrated one. It uses no phase labels or lid
+    angles."""
+    n = demos.num_joints
+    tracks = [demos.states[demos.episode == e, :n] for e in np.unique(demos.episode)]
+    frames = max(len(track) for track in tracks)
+    driven = run_closed_loop(controller, np.array([track[0] for track in tracks]),
+                             frames * spec.control_period, spec, render=True)
+    errors = [np.abs(driven.states[driven.episode == i, :n][:len(track)] - track).max(-1).mean()
+              for i, track in enumerate(tracks)]
+    return float(np.mean(errors))
+
+
+def heldout_tracking_error(model, heldout: Demonstrations,
+                           spec: SuitcaseSpec = DEFAULT_SUITCASE) -> float:
+    """:func:`tracking_error` of a trained torch model on held-out episodes: the ``rollout``
+    of ``criterion="closed_loop"`` in :func:`~sdn_drake.models.selection.select_num_modes`."""
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "model.npz"
+        save_model(model, path)
+        controller = controller_for(path)
+    return tracking_error(controller, heldout, spec)
+
+
 # ----------------------------------------------------------------------------- workers
+def _tracking_job(checkpoint: str, data_path: str, spec: SuitcaseSpec) -> float:
+    """:func:`tracking_error` of a checkpoint on the saved demonstrations."""
+    return tracking_error(controller_for(checkpoint), Demonstrations.load(data_path), spec)
+
+
 def _train_job(kind: str, data_path: str, seed: int, config: SuitcasePipelineConfig,
                out_path: str):
     """Trains one image model on the training frames and saves its checkpoint."""
@@ -292,26 +343,35 @@ def record_stage(spec: SuitcaseSpec, config: SuitcasePipelineConfig,
 
 
 def selection_stage(demos: Demonstrations, family: PidLawFamily,
-                    config: SuitcasePipelineConfig, progress: bool) -> ModeSelection:
-    """K chosen on the training frames by the held-out-episode NLL (the curve for the
-    report); the fits run as ``config.execution`` says."""
+                    config: SuitcasePipelineConfig, spec: SuitcaseSpec,
+                    progress: bool) -> ModeSelection:
+    """K chosen on the training frames by ``config.selection``'s criterion on held-out
+    episodes (the curve for the report); the fits, and for ``closed_loop`` their rollouts
+    (:func:`heldout_tracking_error`), run as ``config.execution`` says."""
     def map_jobs(function, jobs):
         return run_jobs(function, jobs, config.execution,
                         "choosing K" if progress else None, unit="fit")
 
     def report(count):
         if progress:
+            closed = ("" if count.closed_loop_error is None else
+                      f", closed-loop error {count.closed_loop_error:.4f} rad")
             print(f"K = {count.num_modes}: held-out NLL {count.heldout_nll:.4f}, training "
-                  f"{count.train_nll:.4f} nats/sample, {count.used_modes} modes used",
+                  f"{count.train_nll:.4f} nats/sample, {count.used_modes} modes used{closed}",
                   flush=True)
+    rollout = (functools.partial(heldout_tracking_error, spec=spec)
+               if config.selection.criterion == "closed_loop" else None)
     return select_num_modes(demos, family, config.encoder, config.sdn, config.selection,
-                            config.seed, map_jobs, report)
+                            config.seed, map_jobs, report, rollout)
 
 
 def score_restarts(checkpoints: Path, histories: dict, demos: Demonstrations,
-                   goals: np.ndarray) -> tuple[list[GoalRestart], list[np.ndarray]]:
+                   goals: np.ndarray, tracking: dict[int, float] | None = None
+                   ) -> tuple[list[GoalRestart], list[np.ndarray]]:
     """Every SDN restart's goals (the modes matched to the hand-picked goals) and agreement
-    with the demonstrator's phase; the chosen one has the lowest marginal NLL (no labels)."""
+    with the demonstrator's phase (evaluation only). The chosen one has the least closed-loop
+    ``tracking`` error (by seed) where that is given, else the lowest marginal NLL; neither
+    uses labels."""
     rows, goal_sets = [], []
     for (kind, seed), history in histories.items():
         if kind != "sdn":
@@ -325,8 +385,10 @@ def score_restarts(checkpoints: Path, histories: dict, demos: Demonstrations,
         agreement = mode_agreement(policy.mode(demos.images), demos.teacher_mode,
                                    policy.num_modes, NUM_MODES)
         rows.append(GoalRestart(seed, error.tolist(), float(agreement), history["final_nll"],
-                                history["seconds"]))
-    min(rows, key=lambda r: r.training_nll).chosen = True
+                                history["seconds"],
+                                None if tracking is None else tracking[seed]))
+    min(rows, key=lambda r: r.training_nll if tracking is None else r.tracking_error
+        ).chosen = True
     return rows, goal_sets
 
 
@@ -411,7 +473,7 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
             t0 = time.perf_counter()
             family = spec.law_family()
             selection = selection_stage(training_demonstrations(demos, config), family, config,
-                                        progress)
+                                        spec, progress)
             timings["selection_s"] = time.perf_counter() - t0
             num_modes = selection.chosen
         else:
@@ -421,7 +483,19 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
         t0 = time.perf_counter()
         histories = train_stage(_train_job, trained, data_path, work / "checkpoints", progress)
         timings["training_s"] = time.perf_counter() - t0
-        rows, goal_sets = score_restarts(work / "checkpoints", histories, demos, goals)
+        tracking = None
+        if config.restart_choice == "closed_loop":
+            t0 = time.perf_counter()
+            seeds = [seed for kind, seed in histories if kind == "sdn"]
+            jobs = [(str(work / "checkpoints" / f"sdn_seed{seed}.npz"), str(data_path), spec)
+                    for seed in seeds]
+            errors = list(run_jobs(_tracking_job, jobs, config.execution,
+                                   "choosing the restart" if progress else None,
+                                   unit="restart"))
+            tracking = dict(zip(seeds, errors))
+            timings["restart_choice_s"] = time.perf_counter() - t0
+        rows, goal_sets = score_restarts(work / "checkpoints", histories, demos, goals,
+                                         tracking)
         chosen = next(i for i, r in enumerate(rows) if r.chosen)
         shutil.copy(work / "checkpoints" / f"sdn_seed{rows[chosen].seed}.npz",
                     work / "sdn.npz")
@@ -442,7 +516,7 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
         simulated = len(demos) * spec.control_period
         result = SuitcaseResult(
             checkpoint="sdn.npz", num_modes=num_modes,
-            modes_chosen_by="held-out NLL" if selection is not None else "config",
+            modes_chosen_by=selection.criterion if selection is not None else "config",
             selection=None if selection is None else selection.to_dict(),
             goals_deg={"sdn": np.degrees(goal_sets[chosen]).tolist(),
                        "hand_picked": np.degrees(goals).tolist()},
