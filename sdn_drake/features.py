@@ -33,23 +33,23 @@ class StateFeatureMap:
         mask = _periodic_mask(periodic, num_joints)
         self.num_joints = num_joints
         self.any_periodic = bool(mask.any())
-        # Basic slices where they suffice (no copy), index arrays otherwise.
-        self.wrapped = slice(None) if mask.all() else np.flatnonzero(mask)
-        self.plain = slice(0, 0) if mask.all() else np.flatnonzero(~mask)
+        # Indices into the whole state, computed once: the periodic positions, and the plain
+        # positions followed by every velocity; basic slices (no copy) where they suffice.
+        self.wrapped = slice(0, num_joints) if mask.all() else np.flatnonzero(mask)
+        self.rest = (slice(num_joints, 2 * num_joints) if mask.all() else
+                     np.concatenate([np.flatnonzero(~mask), np.arange(num_joints, 2 * num_joints)]))
 
     def __call__(self, states):
         if not self.any_periodic:
             return states
-        n = self.num_joints
-        q, v = states[..., :n], states[..., n:]
         if isinstance(states, np.ndarray):
-            qw = q[..., self.wrapped]
-            return np.concatenate((np.cos(qw), np.sin(qw), q[..., self.plain], v), axis=-1)
+            qw = states[..., self.wrapped]
+            return np.concatenate((np.cos(qw), np.sin(qw), states[..., self.rest]), axis=-1)
         import torch  # only reached with torch tensors: inference never imports torch
-        wrapped, plain = ((s if isinstance(s, slice) else torch.as_tensor(s))
-                          for s in (self.wrapped, self.plain))
-        qw = q[..., wrapped]
-        return torch.cat([torch.cos(qw), torch.sin(qw), q[..., plain], v], dim=-1)
+        wrapped, rest = ((s if isinstance(s, slice) else torch.as_tensor(s))
+                         for s in (self.wrapped, self.rest))
+        qw = states[..., wrapped]
+        return torch.cat([torch.cos(qw), torch.sin(qw), states[..., rest]], dim=-1)
 
 
 def state_features(states, periodic):

@@ -27,9 +27,10 @@ def _relu_layers(layers, h):
 
 class _StateEncoder:
     """Evaluates the torch StateEncoder layout (features, standardisation, products if
-    quadratic, MLP) from arrays. The weights are stored transposed, once at load time: a
-    controller evaluates this at every step, where each numpy call costs about a microsecond
-    whatever its size."""
+    quadratic, MLP) from arrays. The weights are stored transposed, once at load time, and
+    without quadratic products the standardisation is folded into the first layer: a controller
+    evaluates this at every step, where each numpy call costs about a microsecond whatever its
+    size."""
 
     def __init__(self, description: ModelDescription, arrays: dict):
         family = description.family
@@ -40,10 +41,17 @@ class _StateEncoder:
         depth = len(description.encoder.hidden) + 1
         self.layers = [(np.ascontiguousarray(arrays[f"encoder.net.{2 * i}.weight"].T),
                         arrays[f"encoder.net.{2 * i}.bias"]) for i in range(depth)]
+        if not self.quadratic:
+            # ((f - mean) / std) W + b = f (W / std) + (b - (mean / std) W)
+            w_t, b = self.layers[0]
+            self.layers[0] = (np.ascontiguousarray(w_t / self.std[:, None]),
+                              b - (self.mean / self.std) @ w_t)
 
     def __call__(self, states: np.ndarray) -> np.ndarray:
+        if not self.quadratic:
+            return _relu_layers(self.layers, self.features(states))
         z = (self.features(states) - self.mean) / self.std
-        return _relu_layers(self.layers, quadratic_terms(z) if self.quadratic else z)
+        return _relu_layers(self.layers, quadratic_terms(z))
 
 
 class _ImageEncoder:
@@ -139,13 +147,14 @@ class Policy:
                              f"of them, got {image.dtype} of shape {image.shape}")
         return batch[..., :3]
 
-    def _encode(self, observation):
-        """(encoder outputs (B or ..., D), whether the observation was a batch)."""
+    def _encode(self, observation, checked: bool = False):
+        """(encoder outputs (B or ..., D), whether the observation was a batch); ``checked``:
+        a state observation is already a finite float array of the right shape."""
         if self.observation == "image":
             out = self._encoder(self.check_image(observation))
             batched = np.ndim(observation) == 4
             return (out if batched else out[0]), batched
-        state = self.check_state(observation)
+        state = observation if checked else self.check_state(observation)
         return self._encoder(state), state.ndim > 1
 
     # ------------------------------------------------------------------ the switch
@@ -177,12 +186,19 @@ class Policy:
         the regressor's prediction, or the most probable MDN component's."""
         return self.mode_and_law_parameters(observation)[1]
 
-    def mode_and_law_parameters(self, observation):
-        """(:meth:`mode`, :meth:`law_parameters`) of an observation, encoded once."""
+    def mode_and_law_parameters(self, observation, checked: bool = False):
+        """(:meth:`mode`, :meth:`law_parameters`) of an observation, encoded once.
+
+        ``checked=True`` skips the state checks, for a caller that has made sure the state is
+        a finite float array (..., 2n) (a controller, whose input port has that size and which
+        checks finiteness itself)."""
         if self.target != "law":
             raise ValueError(f"{self.path} predicts actions directly: it has no law parameters")
-        out, _ = self._encode(observation)
+        out, _ = self._encode(observation, checked)
         if self.model == "sdn":
+            if out.ndim == 1:
+                mode = int(out.argmax())
+                return mode, self.mode_table[mode]
             mode = out.argmax(-1)
             params = self.mode_table[mode]
         elif self.model == "regressor":

@@ -52,7 +52,8 @@ class LawPolicyController(SampledLawController):
         observation = (state if self.image_input_port is None
                        else np.asarray(self.image_input_port.Eval(context).data))
         try:
-            return self.policy.mode_and_law_parameters(observation)
+            # The state port has 2n entries and _update has checked that they are finite.
+            return self.policy.mode_and_law_parameters(observation, checked=True)
         except ValueError as err:
             raise ValueError(f"{type(self).__name__} {self.get_name()!r}: input port "
                              f"{port!r}: {err}") from err
