@@ -27,10 +27,11 @@ def _relu_layers(layers, h):
 
 class _StateEncoder:
     """Evaluates the torch StateEncoder layout (features, standardisation, products if
-    quadratic, MLP) from arrays. The weights are stored transposed, once at load time, and
-    without quadratic products the standardisation is folded into the first layer: a controller
-    evaluates this at every step, where each numpy call costs about a microsecond whatever its
-    size."""
+    quadratic, MLP) from arrays. The weights are stored transposed, once at load time: a
+    controller evaluates this at every step, where each numpy call costs about a microsecond
+    whatever its size. (Folding the standardisation into the first layer would save one more
+    call, but moves the logits by ~1e-14, and the whole-controller certificate of the pendulum
+    pipeline by 0.1 %.)"""
 
     def __init__(self, description: ModelDescription, arrays: dict):
         family = description.family
@@ -41,17 +42,10 @@ class _StateEncoder:
         depth = len(description.encoder.hidden) + 1
         self.layers = [(np.ascontiguousarray(arrays[f"encoder.net.{2 * i}.weight"].T),
                         arrays[f"encoder.net.{2 * i}.bias"]) for i in range(depth)]
-        if not self.quadratic:
-            # ((f - mean) / std) W + b = f (W / std) + (b - (mean / std) W)
-            w_t, b = self.layers[0]
-            self.layers[0] = (np.ascontiguousarray(w_t / self.std[:, None]),
-                              b - (self.mean / self.std) @ w_t)
 
     def __call__(self, states: np.ndarray) -> np.ndarray:
-        if not self.quadratic:
-            return _relu_layers(self.layers, self.features(states))
         z = (self.features(states) - self.mean) / self.std
-        return _relu_layers(self.layers, quadratic_terms(z))
+        return _relu_layers(self.layers, quadratic_terms(z) if self.quadratic else z)
 
 
 class _ImageEncoder:
