@@ -48,6 +48,7 @@ def test_quick_suitcase_pipeline_writes_its_report(quick_suitcase_run):
     assert np.isfinite(result.sdn_seeds[0].tracking_error) and "restart_choice_s" in \
         on_disk["timings"]
     assert "its closed-loop error on the demonstrations" in (out / "report.md").read_text()
+    assert result.sdn_seeds[0].trial_successes == on_disk["closed_loop"]["sdn"]["successes"]
     assert on_disk["num_modes"] == 2 and on_disk["selection"] is None     # quick: K set to 2
     assert on_disk["modes_chosen_by"] == "config"
     assert "set in the config" in (out / "report.md").read_text()

@@ -338,19 +338,25 @@ def suitcase_report(result, config) -> str:
              "the case) per joint and episode), and agreement of the argmax mode with the "
              "demonstrator's phase:", "",
              "| seed | under the lip (deg) | above the case (deg) | phase agreement | "
-             "training NLL | closed-loop error on the demonstrations (rad) | seconds | chosen |",
-             "|---|---|---|---|---|---|---|---|"]
+             "training NLL | closed-loop error on the demonstrations (rad) | lid opened from the "
+             "new postures | seconds | chosen |", "|---|---|---|---|---|---|---|---|---|"]
+    trials = m["closed_loop"]["sdn"]["trials"]
     for r in m["sdn_seeds"]:
         e = r["goal_error_deg"]
         tracking = "–" if r["tracking_error"] is None else f"{r['tracking_error']:.3f}"
         lines.append(f"| {r['seed']} | {e[0]:.2f} | {e[1]:.2f} | {r['phase_agreement']:.3f} | "
-                     f"{r['training_nll']:.4f} | {tracking} | {r['training_seconds']:.0f} | "
-                     f"{'yes' if r['chosen'] else ''} |")
+                     f"{r['training_nll']:.4f} | {tracking} | {r['trial_successes']}/{trials} | "
+                     f"{r['training_seconds']:.0f} | {'yes' if r['chosen'] else ''} |")
+    good = sum(r["trial_successes"] >= SUITCASE_TARGETS["sdn_successes"] * trials / 10
+               for r in m["sdn_seeds"])
     lines += ["", "The restart is chosen by "
               + ("its closed-loop error on the demonstrations (the arm driven from each "
                  "demonstration's first posture, from images; no labels)"
                  if config.restart_choice == "closed_loop" else "the lowest training NLL")
-              + f" (`restart_choice: {config.restart_choice}`)."]
+              + f" (`restart_choice: {config.restart_choice}`). Every restart is also run from "
+              f"the closed loop's new start postures (evaluation only): {good} of the "
+              f"{len(m['sdn_seeds'])} restarts open the lid in at least "
+              f"{SUITCASE_TARGETS['sdn_successes']} of every 10 trials."]
     spread = m["restart_spread_deg"]
     lines += ["", f"Goals consistent across restarts: largest deviation of a restart's goal "
               f"from the restarts' mean {spread:.2f}° (target ≤ "

@@ -199,6 +199,7 @@ class GoalRestart:
     training_seconds: float
     tracking_error: float | None = None   # rad, closed loop vs the demonstrations (if scored)
     chosen: bool = False
+    trial_successes: int | None = None    # lid opened from the trials' new start postures
 
 
 @dataclass
@@ -315,6 +316,14 @@ def heldout_tracking_error(model, heldout: Demonstrations,
 def _tracking_job(checkpoint: str, data_path: str, spec: SuitcaseSpec) -> float:
     """:func:`tracking_error` of a checkpoint on the saved demonstrations."""
     return tracking_error(controller_for(checkpoint), Demonstrations.load(data_path), spec)
+
+
+def _trials_job(checkpoint: str, starts: np.ndarray, duration: float,
+                spec: SuitcaseSpec) -> list[float]:
+    """Final lid angles (deg) of a checkpoint driving the arm from images for ``duration`` s
+    from every start posture (evaluation only)."""
+    recording = run_closed_loop(controller_for(checkpoint), starts, duration, spec, render=True)
+    return np.degrees(lid_angles_per_episode(recording, "final")).tolist()
 
 
 def _train_job(kind: str, data_path: str, seed: int, config: SuitcasePipelineConfig,
@@ -509,6 +518,19 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
         controllers["oracle"] = OracleSwitchController(spec, goals)
         loops = closed_loop_stage(controllers, starts, spec, config.duration, progress)
         timings["closed_loop_s"] = time.perf_counter() - t0
+
+        # Every other restart from the same postures: how much the restart choice matters.
+        t0 = time.perf_counter()
+        others = [r for r in rows if not r.chosen]
+        jobs = [(str(work / "checkpoints" / f"sdn_seed{r.seed}.npz"), starts, config.duration,
+                 spec) for r in others]
+        finals = list(run_jobs(_trials_job, jobs, config.execution,
+                               "closed loop, other restarts" if progress else None,
+                               unit="restart"))
+        for row, final in zip(others, finals):
+            row.trial_successes = int(np.sum(np.array(final) > np.degrees(spec.opened_angle)))
+        rows[chosen].trial_successes = loops["sdn"][0].successes
+        timings["other_restarts_s"] = time.perf_counter() - t0
 
         figures_stage(work, demos, loops["sdn"][1], goals, spec, selection)
         timings["total_s"] = time.perf_counter() - started
