@@ -49,6 +49,11 @@ def test_quick_suitcase_pipeline_writes_its_report(quick_suitcase_run):
         on_disk["timings"]
     assert "its closed-loop error on the demonstrations" in (out / "report.md").read_text()
     assert result.sdn_seeds[0].trial_successes == on_disk["closed_loop"]["sdn"]["successes"]
+    probe = on_disk["lid_probe"]["via_mode_probability"]
+    assert len(probe) == 4 and all(0.0 <= p <= 1.0 for p in probe)
+    cover = on_disk["phase_coverage"]
+    assert cover["opening_frames"] + cover["under_the_lip_frames"] == on_disk["data"]["frames"]
+    assert "## What the switch reads" in (out / "report.md").read_text()
     assert on_disk["num_modes"] == 2 and on_disk["selection"] is None     # quick: K set to 2
     assert on_disk["modes_chosen_by"] == "config"
     assert "set in the config" in (out / "report.md").read_text()

@@ -378,8 +378,23 @@ def suitcase_report(result, config) -> str:
                      + ", ".join(f"{a:.1f}" for a in t["final_lid_deg"]) + " |")
     sdn_ok = cl["sdn"]["successes"] >= SUITCASE_TARGETS["sdn_successes"] * \
         cl["sdn"]["trials"] / 10
+    probe, cover = m["lid_probe"], m["phase_coverage"]
     lines += ["", f"Target: SDN lid past {opened:.0f}° in ≥ 9 of 10 trials: "
               f"{'met' if sdn_ok else 'missed'}.", "",
+              "## What the switch reads", "",
+              "The arm at rest at the chosen SDN's learned via goal (where a controller that "
+              "keeps the via mode comes to rest), rendered with the lid lifted by "
+              + ", ".join(f"{a:g}°" for a in probe["lid_deg"])
+              + ": the switch's probability of the via mode "
+              + ", ".join(f"{p:.3f}" for p in probe["via_mode_probability"])
+              + ". A switch that reads the arm opens there whatever the lid; one that reads the "
+              "lid waits under the lip while the lid is shut.", "",
+              f"In the demonstrations the lid is shut (below 1°) in "
+              f"{cover['under_the_lip_frames_lid_shut']} of the {cover['under_the_lip_frames']} "
+              f"under-the-lip frames and in {cover['opening_frames_lid_shut']} of the "
+              f"{cover['opening_frames']} opening frames, and "
+              f"{cover['frames_within_0.04_rad_of_via']} frames have every joint within 0.04 rad "
+              "of the via point (phases and lid angles: evaluation only).", "",
               "## Time", "",
               f"Contact simulation (hydroelastic, SAP, {d['time_step_s'] * 1e3:g} ms steps): "
               f"{d['sim_seconds']:.1f} s wall for the demonstrations, "

@@ -28,9 +28,10 @@ from scipy.optimize import linear_sum_assignment
 from sdn_drake.config import config_from_dict, config_to_dict
 from sdn_drake.demonstrations import Demonstrations
 from sdn_drake.diagrams.suitcase import (ACTION_SOURCES, DEFAULT_SUITCASE, LID_ANGLE,
-                                         SuitcaseSpec, lid_angles_per_episode,
-                                         record_demonstrations, run_closed_loop,
-                                         sample_start_postures, suitcase_goals)
+                                         SuitcaseRunner, SuitcaseSpec, build_suitcase_diagram,
+                                         lid_angles_per_episode, record_demonstrations,
+                                         run_closed_loop, sample_start_postures,
+                                         suitcase_goals)
 from sdn_drake.evaluation import mode_agreement
 from sdn_drake.features import ImageEncoderSpec
 from sdn_drake.files import atomic_output_dir, write_json, write_text
@@ -56,6 +57,8 @@ TRAINING_FRAMES = ("holding", "all")
 RESTART_CHOICES = ("closed_loop", "likelihood")
 DEMONSTRATION_NOISE = DemonstrationNoise()
 """The per-episode variation of the pipeline's kinesthetic demonstrations."""
+LID_PROBE_DEG = (0.0, 3.0, 6.0, 12.0)
+"""Lid angles (deg) at which :func:`lid_probe` renders the arm."""
 CLOSED_LOOP_SEED_OFFSET = 1000
 """Closed-loop start postures are drawn with seed ``config.seed + 1000``, the demonstrations'
 with ``config.seed``: different postures."""
@@ -227,6 +230,8 @@ class SuitcaseResult:
     goal_error_deg: list[float]                     # chosen SDN vs hand-picked, per goal
     sdn_modes: list[dict]                           # the chosen SDN's every mode (see modes_table)
     restart_spread_deg: float                       # max over restarts, modes and joints
+    lid_probe: dict                                 # what the chosen SDN's switch reads
+    phase_coverage: dict                            # what the demonstrations show
     sdn_seeds: list[GoalRestart]
     closed_loop: dict[str, ClosedLoopTrials]
     opened_angle_deg: float
@@ -256,6 +261,40 @@ def restart_spread_deg(goal_sets: list[np.ndarray]) -> float:
     ones)."""
     aligned = np.array([g[match_modes(g, goal_sets[0])] for g in goal_sets])
     return float(np.degrees(np.abs(aligned - aligned.mean(0)).max()))
+
+
+def lid_probe(policy: Policy, goals: np.ndarray, spec: SuitcaseSpec,
+              lid_deg=LID_PROBE_DEG) -> dict:
+    """What the image switch reads (evaluation only): the arm at rest at the learned goal of
+    the mode matched to the via point, where a controller that keeps that mode comes to rest,
+    rendered with the lid lifted by each angle in ``lid_deg``; the switch's probability of
+    that mode at each. A switch that reads the arm gives it the opening mode there whatever
+    the lid; one that reads the lid keeps the via mode while the lid is shut."""
+    learned = np.stack([policy.parameters(k)["reference"] for k in range(policy.num_modes)])
+    via_mode = int(match_modes(learned, goals)[0])
+    runner = SuitcaseRunner(build_suitcase_diagram(controller_for(policy), spec, True), "mode")
+    probabilities = []
+    for angle in lid_deg:
+        runner.reset(learned[via_mode], np.radians(angle))
+        image = runner.run(1).images[0]          # rendered at the reset state
+        probabilities.append(float(policy.switch_probabilities(image)[via_mode]))
+    return {"via_mode": via_mode, "lid_deg": list(lid_deg),
+            "via_mode_probability": probabilities}
+
+
+def phase_coverage(demos: Demonstrations, goals: np.ndarray) -> dict:
+    """How the demonstrations cover what the switch must tell apart (evaluation only: uses
+    the demonstrator's phase): the opening frames, those of them with the lid still shut
+    (below 1 deg), and the frames with every joint within 0.04 rad of the hand-picked via
+    point."""
+    opening = demos.teacher_mode == 1
+    shut = np.degrees(demos.extras[LID_ANGLE]) < 1.0
+    near = np.abs(demos.states[:, :demos.num_joints] - goals[0]).max(-1) < 0.04
+    return {"opening_frames": int(opening.sum()),
+            "opening_frames_lid_shut": int((opening & shut).sum()),
+            "under_the_lip_frames_lid_shut": int((~opening & shut).sum()),
+            "under_the_lip_frames": int((~opening).sum()),
+            "frames_within_0.04_rad_of_via": int(near.sum())}
 
 
 def holding_frames(demos: Demonstrations, speed: float, moved: float) -> np.ndarray:
@@ -545,6 +584,8 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
             goal_error_deg=rows[chosen].goal_error_deg,
             sdn_modes=modes_table(Policy(work / "sdn.npz"), demos, goals),
             restart_spread_deg=restart_spread_deg(goal_sets), sdn_seeds=rows,
+            lid_probe=lid_probe(Policy(work / "sdn.npz"), goals, spec),
+            phase_coverage=phase_coverage(demos, goals),
             closed_loop={name: loop[0] for name, loop in loops.items()},
             opened_angle_deg=float(np.degrees(spec.opened_angle)),
             data={"frames": len(demos), "episodes": demos.num_episodes,
