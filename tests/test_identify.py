@@ -46,6 +46,11 @@ def test_closed_loop_criterion_takes_the_smallest_k_within_a_fraction_of_the_bes
         ModeSelectionConfig(closed_loop_tolerance=-0.1)
 
 
+def test_identify_refuses_the_closed_loop_criterion_it_cannot_run():
+    with pytest.raises(ValueError, match="closed_loop' needs a closed loop of your plant"):
+        IdentifyConfig(selection=ModeSelectionConfig(criterion="closed_loop"))
+
+
 def _rollout_error_least_at_two_modes(model, heldout):
     """A stand-in for a closed loop (picklable): its error is least at K = 2."""
     assert len(heldout) > 0

@@ -66,6 +66,10 @@ class IdentifyConfig:
             raise ValueError(f"restarts must be >= 1, got {self.restarts}")
         if self.seed < 0:
             raise ValueError(f"seed must be >= 0, got {self.seed}")
+        if self.selection.criterion == "closed_loop":
+            raise ValueError("selection.criterion 'closed_loop' needs a closed loop of your plant "
+                             "to score each K, which identify does not build; use 'heldout' or "
+                             "'bic', or call select_num_modes(..., rollout=...) from Python")
 
     @classmethod
     def quick(cls, **overrides) -> "IdentifyConfig":
