@@ -406,7 +406,8 @@ def suitcase_report(result, config) -> str:
               "", "Stages: " + ", ".join(f"{k.replace('_s', '')} {v:.0f} s"
                                          for k, v in m["timings"].items()) + ".", "",
               "## Figures", ""] + (
-              ["- `mode_count.png`: held-out and training NLL per K, BIC / N, the chosen K."]
+              ["- `mode_count.png`: held-out and training NLL per K; beside it the closed-loop "
+               "error per K (every restart and the best) or BIC / N; the chosen K."]
               if m["selection"] else []) + [
               f"- `goals_in_image.png`: the {k} identified goals (tool point) drawn into a "
               "demonstration frame, with the hand-picked ones (the paper's suitcase figure).",

@@ -115,7 +115,7 @@ class SuitcasePipelineConfig:
     ``restart_choice``: how the SDN restart is chosen, without labels: ``"closed_loop"`` the
     restart that imitates the demonstrations best in closed loop (:func:`tracking_error`, from
     every demonstration's own first posture), ``"likelihood"`` the lowest training NLL. The
-    restarts' likelihoods tie (within 0.01 nats per frame of each other) while some of them
+    restarts' likelihoods tie (within about 0.01 nats per frame) while some of them
     drive the arm to rest under the lip, so the default scores what the controller is for.
     ``trials``: closed-loop runs per model from new start postures, ``duration`` s each.
     """
