@@ -48,7 +48,7 @@ import torch
 from sdn_drake.demonstrations import Demonstrations
 from sdn_drake.features import StateEncoderSpec
 from sdn_drake.laws import PidLawFamily
-from sdn_drake.models.initialisation import STRATEGIES, initial_mode_parameters
+from sdn_drake.models.initialisation import check_settings, initial_mode_parameters
 from sdn_drake.models.networks import SwitchingDensityNetwork, table_log_likelihoods
 from sdn_drake.models.training import TrainingData, mean_negative_log_likelihood
 
@@ -94,16 +94,14 @@ class MixtureOfExpertsConfig:
         self.validate()
 
     def validate(self):
-        for name in ("num_modes", "iterations", "expert_steps", "gate_steps",
-                     "init_neighbours", "init_candidates"):
+        for name in ("num_modes", "iterations", "expert_steps", "gate_steps"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"MixtureOfExpertsConfig.{name} must be an integer >= 1, got "
                                  f"{value!r}")
-        for name in ("tolerance", "init_gain_std", "init_noise"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"MixtureOfExpertsConfig.{name} must be > 0, got "
-                                 f"{getattr(self, name)!r}")
+        if not self.tolerance > 0:
+            raise ValueError(f"MixtureOfExpertsConfig.tolerance must be > 0, got "
+                             f"{self.tolerance!r}")
         if not self.gate_l2 >= 0:
             raise ValueError(f"MixtureOfExpertsConfig.gate_l2 must be >= 0, got "
                              f"{self.gate_l2!r}")
@@ -111,13 +109,7 @@ class MixtureOfExpertsConfig:
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"MixtureOfExpertsConfig.{name} must be true or false, got "
                                  f"{getattr(self, name)!r}")
-        if self.init not in STRATEGIES:
-            raise ValueError(f"MixtureOfExpertsConfig.init must be one of {STRATEGIES}, got "
-                             f"{self.init!r}")
-        if self.init_candidates < self.num_modes:
-            raise ValueError("MixtureOfExpertsConfig.init_candidates must be >= num_modes")
-        if self.init_neighbours < 2:
-            raise ValueError("MixtureOfExpertsConfig.init_neighbours must be >= 2")
+        check_settings(self, "MixtureOfExpertsConfig")
 
     def gate_spec(self) -> StateEncoderSpec:
         """The encoder spec of the gate: log-linear (no hidden layer), quadratic or not."""

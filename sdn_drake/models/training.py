@@ -17,7 +17,7 @@ from sdn_drake.demonstrations import DemonstrationError, Demonstrations
 from sdn_drake.laws import PidLawFamily, history_sums
 from sdn_drake.models.encoders import StateEncoderSpec
 from sdn_drake.models.engine import fit
-from sdn_drake.models.initialisation import STRATEGIES, initial_mode_parameters
+from sdn_drake.models.initialisation import check_settings, initial_mode_parameters
 from sdn_drake.models.networks import (TARGETS, MixtureDensityNetwork, Regressor,
                                        SwitchingDensityNetwork, law_log_likelihood,
                                        mixture_log_likelihood)
@@ -74,15 +74,9 @@ class SdnConfig:
         for name in ("epochs", "batch_size", "num_modes"):
             if getattr(self, name) < 1:
                 raise ValueError(f"SdnConfig.{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("learning_rate", "init_gain_std", "init_noise"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"SdnConfig.{name} must be > 0, got {getattr(self, name)}")
-        if self.init not in STRATEGIES:
-            raise ValueError(f"SdnConfig.init must be one of {STRATEGIES}, got {self.init!r}")
-        if self.init_candidates < self.num_modes:
-            raise ValueError("SdnConfig.init_candidates must be >= num_modes")
-        if self.init_neighbours < 2:
-            raise ValueError("SdnConfig.init_neighbours must be >= 2")
+        if not self.learning_rate > 0:
+            raise ValueError(f"SdnConfig.learning_rate must be > 0, got {self.learning_rate}")
+        check_settings(self, "SdnConfig")
         if self.relaxation not in ("likelihood", "parameters"):
             raise ValueError(f"SdnConfig.relaxation must be 'likelihood' or 'parameters', "
                              f"got {self.relaxation!r}")
