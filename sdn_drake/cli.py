@@ -103,7 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
         "default 10; 2 with --quick")
     _pipeline_options(sub.add_parser(
         "inspection", help="identify the inspection tour's goals from camera images"),
-        "default 10; 1 with --quick")
+        "default 4; 1 with --quick")
     _pipeline_options(sub.add_parser(
         "suitcase", help="identify the suitcase opening's two PD laws from camera images and "
         "open the lid from images"), "default 5; 1 with --quick")

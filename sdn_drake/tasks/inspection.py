@@ -59,10 +59,15 @@ def inspection_baseline_config(**overrides) -> BaselineConfig:
 @dataclass
 class InspectionPipelineConfig:
     """Everything the inspection pipeline does; the same config and seed give the same
-    numbers."""
+    numbers.
+
+    ``num_seeds``: SDN restarts, the one of lowest training NLL kept. Four restarts and the
+    two baselines are three rounds of two workers; at seed 0 the 10 restarts of earlier
+    versions recovered every goal (RMSE 0.000-0.290 deg) and the likelihood chose restart 2,
+    which four restarts keep."""
 
     seed: int = 0
-    num_seeds: int = 10
+    num_seeds: int = 4
     tours: int = 10
     encoder: ImageEncoderSpec = field(default_factory=ImageEncoderSpec)
     sdn: SdnConfig = field(default_factory=inspection_sdn_config)
