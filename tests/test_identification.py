@@ -3,12 +3,13 @@ option of the SDN's training."""
 
 import numpy as np
 import pytest
+import torch
 
 from sdn_drake.demonstrations import Demonstrations
 from sdn_drake.features import StateEncoderSpec
 from sdn_drake.evaluation import best_mode_matching, gain_relative_errors, mode_agreement
 from sdn_drake.laws import PidLawFamily
-from sdn_drake.models.initialisation import applicable_strategy
+from sdn_drake.models.initialisation import applicable_strategy, initial_mode_parameters
 from sdn_drake.models.training import SdnConfig, TrainingData, predict_modes, train_sdn
 
 GAIN_FAMILY = PidLawFamily(num_joints=1, learned=("kp", "kd", "log_noise"), action_limit=None)
@@ -78,3 +79,22 @@ def test_initialisation_strategy_must_fit_the_family():
     with pytest.raises(ValueError, match="implied_goals"):
         applicable_strategy(GAIN_FAMILY, "implied_goals")
     assert applicable_strategy(GAIN_FAMILY, "auto") == "local_fit"
+
+
+def test_the_local_law_start_gives_the_same_bits_at_any_memory_address():
+    """The local-law-fit start (least squares on each anchor's neighbours) must not depend on
+    where its arrays sit in memory: the same data at 8 different 8-byte offsets gives the same
+    bits (LAPACK's least squares did not, and training carried that into printed digits)."""
+    demos, _, _ = _two_gain_laws()
+    data = TrainingData(demos, GAIN_FAMILY, StateEncoderSpec())
+    config = SdnConfig(num_modes=2)
+    starts = []
+    for offset in range(8):
+        def placed(tensor):
+            buffer = torch.empty(tensor.numel() + offset, dtype=tensor.dtype)
+            return buffer[offset:].view(tensor.shape).copy_(tensor)
+        starts.append(initial_mode_parameters(GAIN_FAMILY, placed(data.states),
+                                              placed(data.actions), 2, config,
+                                              torch.Generator().manual_seed(0)))
+    for start in starts[1:]:
+        assert torch.equal(start, starts[0])

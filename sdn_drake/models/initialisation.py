@@ -153,10 +153,22 @@ def _fixed_parameters(family: PidLawFamily, dtype) -> dict:
     return {name: value[0] for name, value in params.items()}
 
 
+def _least_squares(design: torch.Tensor, target: torch.Tensor) -> torch.Tensor | None:
+    """argmin_x |design x - target|^2 through the normal equations, None when design's
+    columns are linearly dependent. The Gram matrix is summed elementwise, which gives the
+    same bits at every call: LAPACK's least squares on the tall matrix (MKL's) did not (its
+    results moved by ~1e-16 with the arrays' memory addresses, and training carried that to
+    the printed digits of the pendulum's certificate). A few neighbours' (kp, kd) columns are
+    well conditioned enough for this."""
+    gram = (design[:, :, None] * design[:, None, :]).sum(0)
+    solution, info = torch.linalg.solve_ex(gram, (design * target[:, None]).sum(0))
+    return solution if int(info) == 0 and torch.isfinite(solution).all() else None
+
+
 def _local_gain_fit(family: PidLawFamily, states, actions, neighbours: torch.Tensor):
     """Least-squares gains (kp, kd per joint) of the law on unsaturated neighbours, with the
     family's fixed reference, and the residual spread (N·m); None when too few samples are
-    unsaturated."""
+    unsaturated or their columns are linearly dependent."""
     n = family.num_joints
     limits = family.limit_vector
     fixed = _fixed_parameters(family, states.dtype)
@@ -175,7 +187,9 @@ def _local_gain_fit(family: PidLawFamily, states, actions, neighbours: torch.Ten
         design = torch.stack([columns[name] for name in names], 1)
         target = u[keep, j] - sum(fixed[name][j] * columns[name]
                                   for name in ("kp", "kd") if name not in names)
-        solution = torch.linalg.lstsq(design, target[:, None]).solution[:, 0]
+        solution = _least_squares(design, target)
+        if solution is None:
+            return None
         residuals.append(target - design @ solution)
         for name, value in zip(names, solution):
             gains.setdefault(name, fixed[name].clone())[j] = value
