@@ -10,6 +10,12 @@ PAPER_TABLE_2 = {"sdn": 0.8, "cnn": 1.47, "mdn": 3.95}
 GOAL_RECOVERED_DEG = 2.0
 
 
+
+def stage_times(timings: dict) -> str:
+    """"recording 10 s, training 145 s, ..." from a pipeline's ``{stage}_s`` wall times (s)."""
+    return ", ".join(f"{name.removesuffix('_s').replace('_', ' ')} {seconds:.0f} s"
+                     for name, seconds in timings.items())
+
 def _footer(m: dict) -> str:
     p = m["provenance"]
     return ("\n---\n\nMade by sdn-drake " + f"{p['sdn_drake']} (commit {p['commit'] or 'unknown'}) "
@@ -155,7 +161,7 @@ def pendulum_report(result, config) -> str:
               "the SDN from the same two start states, the rods coloured by mode.",
               "- `report.html`: this report with every figure and the animation inline.", "",
               "## Time", "",
-              ", ".join(f"{k.replace('_s', '')} {v:.0f} s" for k, v in m["timings"].items()), ""]
+              stage_times(m["timings"]), ""]
     if config.num_samples < 10_000 or config.sdn.epochs < 300:
         lines[2:2] = ["**Quick settings**: a smoke test of every stage. These settings are too small "
                       "to identify the laws; read the numbers below as such.", ""]
@@ -244,8 +250,7 @@ def inspection_report(result, config) -> str:
               "`replay_teacher.html`, `replay_closed_loop.html`: Meshcat replays of the teacher's "
               "first tour and of the arm driven by the SDN from the camera, with the active "
               "goal drawn; `report.html`: this report with the figures inline.", "",
-              "## Time", "", ", ".join(f"{k.replace('_s', '')} {v:.0f} s"
-                                       for k, v in m["timings"].items()), ""]
+              "## Time", "", stage_times(m["timings"]), ""]
     return "\n".join(lines) + _footer(m)
 
 
@@ -403,8 +408,7 @@ def suitcase_report(result, config) -> str:
               "image models included): "
               + ", ".join(f"{k} {v['sim_seconds'] + v['render_seconds']:.0f} s "
                           f"(render {v['render_seconds']:.1f} s)" for k, v in cl.items()) + ".",
-              "", "Stages: " + ", ".join(f"{k.replace('_s', '')} {v:.0f} s"
-                                         for k, v in m["timings"].items()) + ".", "",
+              "", "Stages: " + stage_times(m["timings"]) + ".", "",
               "## Figures", ""] + (
               ["- `mode_count.png`: held-out and training NLL per K; beside it the closed-loop "
                "error per K (every restart and the best) or BIC / N; the chosen K."]
