@@ -14,14 +14,18 @@ from sdn_drake.checkpoint import CheckpointError, ModelDescription, read_checkpo
 from sdn_drake.features import StateFeatureMap, quadratic_terms
 
 
+_ZERO = np.zeros(())   # np.maximum converts a Python 0.0 at every call; this it does not
+
+
 def _relu_layers(layers, h):
     """Dense layers ``h @ w_t + b`` (weights stored transposed), ReLU between them."""
-    last = len(layers) - 1
-    for i, (w_t, b) in enumerate(layers):
+    for w_t, b in layers[:-1]:
         h = np.dot(h, w_t)
         h += b
-        if i < last:
-            np.maximum(h, 0.0, out=h)
+        np.maximum(h, _ZERO, out=h)
+    w_t, b = layers[-1]
+    h = np.dot(h, w_t)
+    h += b
     return h
 
 
@@ -39,12 +43,21 @@ class _StateEncoder:
         self.quadratic = description.encoder.quadratic
         self.mean = arrays["encoder.feature_mean"]
         self.std = arrays["encoder.feature_std"]
+        self._mean_std = list(zip(self.mean.tolist(), self.std.tolist()))
         depth = len(description.encoder.hidden) + 1
         self.layers = [(np.ascontiguousarray(arrays[f"encoder.net.{2 * i}.weight"].T),
                         arrays[f"encoder.net.{2 * i}.bias"]) for i in range(depth)]
 
+    def standardised_features(self, states: np.ndarray) -> np.ndarray:
+        """(..., D) standardised features. One state (a controller's step) is done in Python
+        floats (IEEE double: the same rounding as numpy's elementwise ops) and one array."""
+        if states.ndim == 1:
+            return np.array([(f - m) / s for f, (m, s) in zip(self.features.one(states),
+                                                              self._mean_std)])
+        return (self.features(states) - self.mean) / self.std
+
     def __call__(self, states: np.ndarray) -> np.ndarray:
-        z = (self.features(states) - self.mean) / self.std
+        z = self.standardised_features(states)
         return _relu_layers(self.layers, quadratic_terms(z) if self.quadratic else z)
 
 
@@ -188,6 +201,10 @@ class Policy:
         checks finiteness itself)."""
         if self.target != "law":
             raise ValueError(f"{self.path} predicts actions directly: it has no law parameters")
+        if checked and self.model == "sdn" and observation.ndim == 1:
+            # A controller's step: one state, nothing to check (the fewest Python calls).
+            mode = int(self._encoder(observation).argmax())
+            return mode, self.mode_table[mode]
         out, _ = self._encode(observation, checked)
         if self.model == "sdn":
             if out.ndim == 1:

@@ -215,3 +215,27 @@ def test_per_joint_limits_and_wrap_agree_between_torch_and_numpy(kind, tmp_path)
     got = sdn_drake.load(tmp_path / "m.npz").action(states)
     np.testing.assert_allclose(got, expected.numpy(), rtol=1e-12, atol=1e-12)
     assert np.abs(got[:, 0]).max() <= 1.0
+
+
+@pytest.mark.parametrize("wrap", [[True, True], [True, False], [False, False]])
+def test_one_state_features_are_the_batch_numbers_exactly(wrap, tmp_path):
+    """A controller's step encodes one state in Python floats (features, standardisation):
+    they must equal the batch path's bit for bit, for periodic, mixed and plain joints, and the
+    controller's mode and law must be the policy's."""
+    family = PidLawFamily(num_joints=2, learned=["kp", "kd", "log_noise"], wrap_joints=wrap,
+                          action_limits=[1.0, None])
+    rng = np.random.default_rng(5)
+    states = rng.normal(size=(500, 4)) * 4
+    actions = family.saturate(-2.0 * states[:, :2] - 0.5 * states[:, 2:])
+    demos = Demonstrations.from_arrays(states, actions, family.dt)
+    model, _ = train_sdn(demos, family, config=SdnConfig(num_modes=3, epochs=2), seed=0)
+    save_model(model, tmp_path / "m.npz")
+    policy = sdn_drake.load(tmp_path / "m.npz")
+    encoder = policy._encoder
+    batch = encoder.standardised_features(states)
+    one = np.array([encoder.standardised_features(state) for state in states])
+    np.testing.assert_array_equal(one, batch)
+    for state in states:
+        mode, params = policy.mode_and_law_parameters(state, checked=True)
+        assert mode == policy.mode(state)
+        np.testing.assert_array_equal(params, policy.mode_table[mode])

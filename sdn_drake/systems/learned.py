@@ -48,15 +48,16 @@ class LawPolicyController(SampledLawController):
                 "image", AbstractValue.Make(ImageRgba8U(size, size)))
 
     def select_law(self, context, state):
-        port = "state" if self.image_input_port is None else "image"
-        observation = (state if self.image_input_port is None
-                       else np.asarray(self.image_input_port.Eval(context).data))
+        if self.image_input_port is None:
+            # The state port has 2n entries and _update has checked that they are finite,
+            # so the policy has nothing left to check.
+            return self.policy.mode_and_law_parameters(state, checked=True)
         try:
-            # The state port has 2n entries and _update has checked that they are finite.
-            return self.policy.mode_and_law_parameters(observation, checked=True)
+            return self.policy.mode_and_law_parameters(
+                np.asarray(self.image_input_port.Eval(context).data))
         except ValueError as err:
             raise ValueError(f"{type(self).__name__} {self.get_name()!r}: input port "
-                             f"{port!r}: {err}") from err
+                             f"'image': {err}") from err
 
 
 class SdnController(LawPolicyController):
