@@ -10,11 +10,11 @@ PAPER_TABLE_2 = {"sdn": 0.8, "cnn": 1.47, "mdn": 3.95}
 GOAL_RECOVERED_DEG = 2.0
 
 
-
 def stage_times(timings: dict) -> str:
     """"recording 10 s, training 145 s, ..." from a pipeline's ``{stage}_s`` wall times (s)."""
     return ", ".join(f"{name.removesuffix('_s').replace('_', ' ')} {seconds:.0f} s"
                      for name, seconds in timings.items())
+
 
 def _footer(m: dict) -> str:
     p = m["provenance"]
