@@ -276,7 +276,7 @@ def run_inspection(handles: InspectionDiagram, num_frames: int, initial_q=None,
     action_port = handles.controller.GetOutputPort("action")
     mode_port = handles.controller.GetOutputPort("mode")
     images, states, actions, modes = [], [], [], []
-    render_s = 0.0
+    render_s, switches = 0.0, 0
     total = num_frames if stop_after_switches is None else None
     bar = tqdm(total=total, desc=progress, disable=progress is None, leave=False, unit="frame")
     for k in range(num_frames + 1):
@@ -285,7 +285,7 @@ def run_inspection(handles: InspectionDiagram, num_frames: int, initial_q=None,
             actions.append(action_port.Eval(controller_context).copy())
             modes.append(int(mode_port.Eval(controller_context)[0]))
             bar.update()
-            switches = int(np.sum(np.diff(modes) != 0))
+            switches += len(modes) > 1 and modes[-1] != modes[-2]
             if stop_after_switches is not None and switches >= stop_after_switches:
                 break
         if k == num_frames:
