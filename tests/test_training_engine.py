@@ -10,10 +10,11 @@ def _flushing() -> bool:
     return bool(np.float32(1e-38) / np.float32(1e3) == 0)
 
 
-def _fit(batch_loss, epochs=2):
-    model = torch.nn.Linear(1, 1)
-    return fit(model, batch_loss, 8, epochs=epochs, batch_size=4, learning_rate=1e-2,
-               learning_rate_decay=True, generator=torch.Generator().manual_seed(0))
+def _fit(batch_loss, model=None):
+    """Two epochs of two batches of ``model`` (default: a fresh one) under ``batch_loss``."""
+    return fit(torch.nn.Linear(1, 1) if model is None else model, batch_loss, 8, epochs=2,
+               batch_size=4, learning_rate=1e-2, learning_rate_decay=True,
+               generator=torch.Generator().manual_seed(0))
 
 
 def test_training_flushes_subnormals_and_restores_the_mode_after():
@@ -26,8 +27,7 @@ def test_training_flushes_subnormals_and_restores_the_mode_after():
         return loss, {"loss": loss}
 
     assert not _flushing()
-    history = fit(model, batch_loss, 8, epochs=2, batch_size=4, learning_rate=1e-2,
-                  learning_rate_decay=True, generator=torch.Generator().manual_seed(0))
+    history = _fit(batch_loss, model)
     assert seen == [True] * 4 and len(history["loss"]) == 2
     assert not _flushing()
 
