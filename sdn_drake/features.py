@@ -7,7 +7,6 @@ The result is then standardised with the training set's mean and standard deviat
 travel in the checkpoint.
 """
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -25,9 +24,8 @@ def _periodic_mask(periodic, num_joints: int) -> np.ndarray:
 class StateFeatureMap:
     """The map (..., 2n) states -> features ``[cos q_w, sin q_w, q_r, v]``, where ``q_w`` are
     the positions of the periodic joints and ``q_r`` the others (so all periodic: ``[cos q,
-    sin q, v]``; none: the states themselves). Works for numpy arrays and torch tensors.
-
-    The joint split is computed once: a controller maps one state at every step.
+    sin q, v]``; none: the states themselves). Works for numpy arrays and torch tensors; the
+    joint split is computed once.
     """
 
     def __init__(self, num_joints: int, periodic):
@@ -39,22 +37,6 @@ class StateFeatureMap:
         self.wrapped = slice(0, num_joints) if mask.all() else np.flatnonzero(mask)
         self.rest = (slice(num_joints, 2 * num_joints) if mask.all() else
                      np.concatenate([np.flatnonzero(~mask), np.arange(num_joints, 2 * num_joints)]))
-        # The same split as Python ints, for one state at a time (:meth:`one`).
-        self._wrapped_list = np.flatnonzero(mask).tolist()
-        self._rest_list = (np.flatnonzero(~mask).tolist()
-                           + list(range(num_joints, 2 * num_joints)))
-
-    def one(self, state: np.ndarray) -> list[float]:
-        """The features of one numpy state (2n,) as Python floats, the same numbers as calling
-        the map, without numpy calls (a controller maps one state at every step, where each
-        numpy call costs about a microsecond; ``math``'s float64 cosine and sine are the C
-        library's, which numpy's use here too: the tests compare the two paths)."""
-        values = state.tolist()
-        if not self.any_periodic:
-            return values
-        angles = [values[i] for i in self._wrapped_list]
-        return [*map(math.cos, angles), *map(math.sin, angles),
-                *(values[i] for i in self._rest_list)]
 
     def __call__(self, states):
         if not self.any_periodic:

@@ -31,11 +31,9 @@ def _relu_layers(layers, h):
 
 class _StateEncoder:
     """Evaluates the torch StateEncoder layout (features, standardisation, products if
-    quadratic, MLP) from arrays. The weights are stored transposed, once at load time: a
-    controller evaluates this at every step, where each numpy call costs about a microsecond
-    whatever its size. (Folding the standardisation into the first layer would save one more
-    call, but moves the logits by ~1e-14, and the whole-controller certificate of the pendulum
-    pipeline by 0.1 %.)"""
+    quadratic, MLP) from arrays, the weights stored transposed once at load time. (A state
+    SDN's controller runs its switch in Drake's MLP instead:
+    :class:`~sdn_drake.systems.learned.SwitchPerceptron`.)"""
 
     def __init__(self, description: ModelDescription, arrays: dict):
         family = description.family
@@ -43,17 +41,12 @@ class _StateEncoder:
         self.quadratic = description.encoder.quadratic
         self.mean = arrays["encoder.feature_mean"]
         self.std = arrays["encoder.feature_std"]
-        self._mean_std = list(zip(self.mean.tolist(), self.std.tolist()))
         depth = len(description.encoder.hidden) + 1
         self.layers = [(np.ascontiguousarray(arrays[f"encoder.net.{2 * i}.weight"].T),
                         arrays[f"encoder.net.{2 * i}.bias"]) for i in range(depth)]
 
     def standardised_features(self, states: np.ndarray) -> np.ndarray:
-        """(..., D) standardised features. One state (a controller's step) is done in Python
-        floats (IEEE double: the same rounding as numpy's elementwise ops) and one array."""
-        if states.ndim == 1:
-            return np.array([(f - m) / s for f, (m, s) in zip(self.features.one(states),
-                                                              self._mean_std)])
+        """(..., D) standardised features."""
         return (self.features(states) - self.mean) / self.std
 
     def __call__(self, states: np.ndarray) -> np.ndarray:
@@ -111,6 +104,17 @@ class Policy:
         self.mode_table = (arrays["mode_parameters.weight"].T.astype(float).copy()
                            if self.model == "sdn" else None)
         self._offset = arrays.get("output_offset")
+
+    @property
+    def state_encoder(self):
+        """The state encoder's arrays (``features``: the StateFeatureMap, ``mean``/``std``: the
+        feature standardisation, ``layers``: (transposed weight, bias) per dense layer, ReLU
+        between them; ``quadratic``), e.g. to rebuild the network elsewhere; ValueError for an
+        image model."""
+        if self.observation != "state":
+            raise ValueError(f"{self.path} is an image {self.model!r} checkpoint: it has no "
+                             "state encoder")
+        return self._encoder
 
     @property
     def num_joints(self) -> int:
@@ -201,10 +205,6 @@ class Policy:
         checks finiteness itself)."""
         if self.target != "law":
             raise ValueError(f"{self.path} predicts actions directly: it has no law parameters")
-        if checked and self.model == "sdn" and observation.ndim == 1:
-            # A controller's step: one state, nothing to check (the fewest Python calls).
-            mode = int(self._encoder(observation).argmax())
-            return mode, self.mode_table[mode]
         out, _ = self._encode(observation, checked)
         if self.model == "sdn":
             if out.ndim == 1:

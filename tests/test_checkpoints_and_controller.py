@@ -13,7 +13,9 @@ from sdn_drake.diagrams import PendulumClosedLoop
 from sdn_drake.models.io import describe, load_model, save_model
 from sdn_drake.models.training import BaselineConfig, SdnConfig, train_baseline, train_sdn
 from sdn_drake.pendulum import GYM_PENDULUM
-from sdn_drake.systems import FixedLawController, PolicyController, SdnController
+from sdn_drake.features import StateEncoderSpec
+from sdn_drake.systems import (FixedLawController, PolicyController, SdnController,
+                               SwitchPerceptron)
 
 
 @pytest.fixture(scope="module")
@@ -217,25 +219,49 @@ def test_per_joint_limits_and_wrap_agree_between_torch_and_numpy(kind, tmp_path)
     assert np.abs(got[:, 0]).max() <= 1.0
 
 
-@pytest.mark.parametrize("wrap", [[True, True], [True, False], [False, False]])
-def test_one_state_features_are_the_batch_numbers_exactly(wrap, tmp_path):
-    """A controller's step encodes one state in Python floats (features, standardisation):
-    they must equal the batch path's bit for bit, for periodic, mixed and plain joints, and the
-    controller's mode and law must be the policy's."""
+@pytest.mark.parametrize("wrap,hidden", [([True, True], [16, 16]), ([True, False], [8]),
+                                         ([False, False], [])])
+def test_controller_switch_in_drakes_mlp_is_the_policys(wrap, hidden, tmp_path):
+    """A state SDN's controller runs its switch in Drake's MultilayerPerceptron (its own
+    [sin, cos] inputs, the standardisation folded in): its logits must be the policy's to
+    rounding, for periodic, mixed and plain joints and any depth, and the controller's mode
+    and law the policy's."""
     family = PidLawFamily(num_joints=2, learned=["kp", "kd", "log_noise"], wrap_joints=wrap,
                           action_limits=[1.0, None])
     rng = np.random.default_rng(5)
     states = rng.normal(size=(500, 4)) * 4
     actions = family.saturate(-2.0 * states[:, :2] - 0.5 * states[:, 2:])
     demos = Demonstrations.from_arrays(states, actions, family.dt)
-    model, _ = train_sdn(demos, family, config=SdnConfig(num_modes=3, epochs=2), seed=0)
+    model, _ = train_sdn(demos, family, StateEncoderSpec(hidden=hidden),
+                         SdnConfig(num_modes=3, epochs=2), seed=0)
     save_model(model, tmp_path / "m.npz")
     policy = sdn_drake.load(tmp_path / "m.npz")
-    encoder = policy._encoder
-    batch = encoder.standardised_features(states)
-    one = np.array([encoder.standardised_features(state) for state in states])
-    np.testing.assert_array_equal(one, batch)
-    for state in states:
-        mode, params = policy.mode_and_law_parameters(state, checked=True)
+    switch = SwitchPerceptron(policy)
+    logits = policy.switch_logits(states)
+    assert len(np.unique(logits.argmax(-1))) > 1    # the modes to compare are not all one
+    np.testing.assert_allclose([switch.logits(x) for x in states], logits, rtol=0, atol=1e-12)
+    controller = SdnController(policy)
+    context = controller.CreateDefaultContext()
+    for state in states[:50]:
+        mode, params = controller.select_law(context, state)
         assert mode == policy.mode(state)
         np.testing.assert_array_equal(params, policy.mode_table[mode])
+
+
+def test_quadratic_switch_stays_in_numpy(tmp_path):
+    """Drake's MLP has no product features: a quadratic-gate SDN checkpoint (the mixture of
+    experts) is refused by SwitchPerceptron and its controller evaluates the policy."""
+    family = GYM_PENDULUM.law_family()
+    rng = np.random.default_rng(1)
+    states = np.stack([rng.uniform(-3, 3, 200), rng.uniform(-6, 6, 200)], 1)
+    demos = Demonstrations.from_arrays(states, np.clip(-states[:, 1:], -2, 2), family.dt)
+    model, _ = train_sdn(demos, family, StateEncoderSpec(hidden=[], quadratic=True),
+                         SdnConfig(epochs=1), seed=0)
+    save_model(model, tmp_path / "q.npz")
+    policy = sdn_drake.load(tmp_path / "q.npz")
+    with pytest.raises(ValueError, match="product features"):
+        SwitchPerceptron(policy)
+    controller = SdnController(policy)
+    context = controller.CreateDefaultContext()
+    for state in states[:20]:
+        assert controller.select_law(context, state)[0] == policy.mode(state)

@@ -5,7 +5,7 @@ from sdn_drake.systems.inspection_teacher import InspectionTeacher
 from sdn_drake.systems.kinesthetic import (DemonstrationNoise, DemonstrationPlan,
                                            KinestheticDemonstrator, sample_plan)
 from sdn_drake.systems.learned import (LawPolicyController, PolicyController, SdnController,
-                                       as_policy, controller_for)
+                                       SwitchPerceptron, as_policy, controller_for)
 from sdn_drake.systems.sampled_law_controller import FixedLawController, SampledLawController
 from sdn_drake.systems.suitcase_oracle import OracleSwitchController
 from sdn_drake.systems.switched_teacher import SwitchedLawTeacher
@@ -14,7 +14,7 @@ from sdn_drake.systems.teacher import (BALANCE, MODE_COLOURS, MODE_NAMES, PUMP, 
 
 __all__ = ["InspectionTeacher", "SwitchedLawTeacher", "SampledLawController",
            "FixedLawController", "SdnController", "LawPolicyController", "PolicyController",
-           "as_policy", "controller_for", "PendulumEnergyTeacher", "EnergyTeacherGains",
-           "teacher_mode", "MODE_COLOURS", "PUMP", "SPIN", "BALANCE", "MODE_NAMES",
-           "KinestheticDemonstrator", "DemonstrationPlan", "DemonstrationNoise", "sample_plan",
-           "OracleSwitchController"]
+           "SwitchPerceptron", "as_policy", "controller_for", "PendulumEnergyTeacher",
+           "EnergyTeacherGains", "teacher_mode", "MODE_COLOURS", "PUMP", "SPIN", "BALANCE",
+           "MODE_NAMES", "KinestheticDemonstrator", "DemonstrationPlan", "DemonstrationNoise",
+           "sample_plan", "OracleSwitchController"]

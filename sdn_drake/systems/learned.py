@@ -3,6 +3,7 @@
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
+from pydrake.systems.primitives import MultilayerPerceptron, PerceptronActivationType
 from pydrake.systems.sensors import ImageRgba8U
 
 from sdn_drake.checkpoint import CheckpointError
@@ -13,6 +14,74 @@ from sdn_drake.systems.sampled_law_controller import SampledLawController
 def as_policy(checkpoint) -> Policy:
     """A Policy from a checkpoint path, or the Policy itself."""
     return checkpoint if isinstance(checkpoint, Policy) else Policy(checkpoint)
+
+
+class SwitchPerceptron:
+    """A state SDN's switch network as Drake's MultilayerPerceptron (C++), for a controller's
+    step: one call where the numpy evaluation of :class:`~sdn_drake.policy.Policy` makes about
+    ten (each numpy call costs about a microsecond whatever its size).
+
+    It reads the state ``[q, v]`` itself: the periodic joints go through the MLP's own
+    ``[sin q, cos q]`` input transform, and the features' standardisation is folded into the
+    first layer. :meth:`logits` equals ``Policy.switch_logits`` to about 1e-14 (C++ sums in
+    another order and the fold rounds differently), not bit for bit. Drake's MLP has no
+    product features, so an encoder with ``quadratic`` features raises ValueError.
+
+    Attributes: ``system`` (the MultilayerPerceptron) and ``context`` (holding the weights).
+    """
+
+    def __init__(self, policy: Policy):
+        if policy.model != "sdn":
+            raise ValueError(f"{policy.path}: SwitchPerceptron needs an sdn checkpoint, got "
+                             f"{policy.model!r}")
+        encoder = policy.state_encoder
+        if encoder.quadratic:
+            raise ValueError(f"{policy.path}: Drake's MultilayerPerceptron has no product "
+                             "features; this encoder's features are quadratic")
+        n = policy.num_joints
+        periodic = np.asarray(policy.family.wrap_mask, dtype=bool)
+        first = np.asarray(encoder.layers[0][0]).T / encoder.std      # (H, D) on raw features
+        first_bias = encoder.layers[0][1] - first @ encoder.mean
+        self.system = MultilayerPerceptron(
+            [*periodic.tolist(), *[False] * n], [w.shape[1] for w, _ in encoder.layers],
+            [PerceptronActivationType.kReLU] * (len(encoder.layers) - 1)
+            + [PerceptronActivationType.kIdentity])
+        self.context = self.system.CreateDefaultContext()
+        self.system.SetWeights(self.context, 0, first[:, _perceptron_input_order(periodic)])
+        self.system.SetBiases(self.context, 0, first_bias)
+        for i, (w_t, b) in enumerate(encoder.layers[1:], start=1):
+            self.system.SetWeights(self.context, i, np.asarray(w_t).T)
+            self.system.SetBiases(self.context, i, b)
+        self._state = np.zeros((2 * n, 1), order="F")
+        self._logits = np.zeros((policy.num_modes, 1), order="F")
+
+    def logits(self, state: np.ndarray) -> np.ndarray:
+        """The switch logits (K,) of one state (2n,); the state is not checked."""
+        self._state[:, 0] = state
+        self.system.BatchOutput(self.context, self._state, self._logits)
+        return self._logits[:, 0].copy()
+
+    def mode(self, state: np.ndarray) -> int:
+        """The argmax mode of one state (2n,); the state is not checked."""
+        self._state[:, 0] = state
+        self.system.BatchOutput(self.context, self._state, self._logits)
+        return int(self._logits.argmax())
+
+
+def _perceptron_input_order(periodic: np.ndarray) -> list[int]:
+    """For each input of Drake's MLP on the state [q, v] (``[sin q_i, cos q_i]`` for a
+    periodic joint, ``q_i`` otherwise, then ``v``), its index in the policy's features
+    ``[cos q_w, sin q_w, q_r, v]`` (see :class:`~sdn_drake.features.StateFeatureMap`)."""
+    num_periodic = int(periodic.sum())
+    order, wrapped, plain = [], 0, 0
+    for is_periodic in periodic:
+        if is_periodic:
+            order += [num_periodic + wrapped, wrapped]
+            wrapped += 1
+        else:
+            order.append(2 * num_periodic + plain)
+            plain += 1
+    return order + list(range(2 * num_periodic + plain, 2 * num_periodic + plain + len(periodic)))
 
 
 class LawPolicyController(SampledLawController):
@@ -41,6 +110,10 @@ class LawPolicyController(SampledLawController):
         super().__init__(policy.family, table, policy.family.dt if period is None else period,
                          table_laws=policy.model == "sdn")
         self.policy = policy
+        # A state SDN's switch runs in Drake's C++ MLP at every step where it can.
+        self._switch = (SwitchPerceptron(policy) if policy.model == "sdn"
+                        and policy.observation == "state"
+                        and not policy.state_encoder.quadratic else None)
         self.image_input_port = None
         if policy.observation == "image":
             size = policy.image_size
@@ -48,9 +121,12 @@ class LawPolicyController(SampledLawController):
                 "image", AbstractValue.Make(ImageRgba8U(size, size)))
 
     def select_law(self, context, state):
+        # A state observation needs no checks: the state port has 2n entries and _update has
+        # checked that they are finite.
+        if self._switch is not None:
+            mode = self._switch.mode(state)
+            return mode, self.mode_parameters[mode]
         if self.image_input_port is None:
-            # The state port has 2n entries and _update has checked that they are finite,
-            # so the policy has nothing left to check.
             return self.policy.mode_and_law_parameters(state, checked=True)
         try:
             return self.policy.mode_and_law_parameters(
