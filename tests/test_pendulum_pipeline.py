@@ -85,3 +85,11 @@ def test_failed_run_leaves_previous_output_untouched(quick_pendulum_run, tmp_pat
 def test_config_out_of_range_is_rejected(bad):
     with pytest.raises(ValueError):
         PendulumPipelineConfig(**bad)
+
+
+def test_only_settings_below_the_defaults_are_reported_as_a_smoke_test():
+    """The report's "Quick settings" warning: for --quick and smaller settings, never for the
+    defaults that `make demo` runs (it once compared against an older epoch count)."""
+    assert not PendulumPipelineConfig().is_smoke_test()
+    assert PendulumPipelineConfig.quick().is_smoke_test()
+    assert PendulumPipelineConfig(num_samples=5000).is_smoke_test()

@@ -82,6 +82,13 @@ class PendulumPipelineConfig:
         if not (self.action_noise >= 0 and self.demo_start_speed >= 0):
             raise ValueError("action_noise and demo_start_speed must be >= 0")
 
+    def is_smoke_test(self) -> bool:
+        """Whether these settings train on fewer pairs or for fewer epochs than the defaults,
+        below which the report says its numbers are a smoke test, not an identification."""
+        default = PendulumPipelineConfig()
+        return (self.num_samples < default.num_samples
+                or self.sdn.epochs < default.sdn.epochs)
+
     @classmethod
     def quick(cls, **overrides) -> "PendulumPipelineConfig":
         """Small settings for CI and tests (a minute or two on 2 cores). They exercise every

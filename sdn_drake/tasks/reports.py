@@ -162,7 +162,7 @@ def pendulum_report(result, config) -> str:
               "- `report.html`: this report with every figure and the animation inline.", "",
               "## Time", "",
               stage_times(m["timings"]), ""]
-    if config.num_samples < 10_000 or config.sdn.epochs < 300:
+    if config.is_smoke_test():
         lines[2:2] = ["**Quick settings**: a smoke test of every stage. These settings are too small "
                       "to identify the laws; read the numbers below as such.", ""]
     return "\n".join(lines) + _footer(m)
