@@ -28,6 +28,7 @@ class SwitchPerceptron:
     product features, so an encoder with ``quadratic`` features raises ValueError.
 
     Attributes: ``system`` (the MultilayerPerceptron) and ``context`` (holding the weights).
+    It keeps one context and scratch buffers: not thread-safe, use one per thread.
     """
 
     def __init__(self, policy: Policy):
