@@ -7,15 +7,16 @@ from pydrake.systems.analysis import Simulator
 
 from sdn_drake.cli import main
 from sdn_drake.config import ConfigError, config_from_yaml
-from sdn_drake.diagrams.suitcase import DEFAULT_SUITCASE, build_suitcase_diagram
+from sdn_drake.demonstrations import Demonstrations
+from sdn_drake.diagrams.suitcase import DEFAULT_SUITCASE, LID_ANGLE, build_suitcase_diagram
 from sdn_drake.models.initialisation import applicable_strategy
 from sdn_drake.models.selection import ModeSelectionConfig
 from sdn_drake.policy import Policy
 from sdn_drake.systems import LawPolicyController, SdnController, controller_for
 from sdn_drake.tasks.execution import ExecutionConfig
 from sdn_drake.tasks import reports
-from sdn_drake.tasks.suitcase import (SuitcasePipelineConfig, match_modes, restart_spread_deg,
-                                      run_suitcase_pipeline)
+from sdn_drake.tasks.suitcase import (SuitcasePipelineConfig, kept_demonstrations, match_modes,
+                                      restart_spread_deg, run_suitcase_pipeline)
 
 TINY_SEARCH = ModeSelectionConfig(max_modes=2, restarts=1, epochs=1, patience=1,
                                   criterion="closed_loop")
@@ -134,6 +135,28 @@ def test_suitcase_config_rejects_bad_values():
         SuitcasePipelineConfig(selection=ModeSelectionConfig(max_modes=0))
     with pytest.raises(ValueError, match="selection must be a ModeSelectionConfig"):
         SuitcasePipelineConfig(selection={"max_modes": 3})
+    with pytest.raises(ValueError, match="keep_demonstrations must be one of"):
+        SuitcasePipelineConfig(keep_demonstrations="best")
+
+
+def _episodes_with_final_lids(final_lids_deg):
+    """Three-frame episodes of an 8-joint arm whose lid ends at the given angles."""
+    frames = 3
+    count = len(final_lids_deg)
+    lid = np.repeat(np.radians(final_lids_deg), frames) * np.tile([0.0, 0.5, 1.0], count)
+    return Demonstrations(np.zeros((frames * count, 16)), np.zeros((frames * count, 8)),
+                          np.tile(np.arange(frames) * 0.05, count),
+                          np.repeat(np.arange(count), frames), extras={LID_ANGLE: lid})
+
+
+def test_kept_demonstrations_drop_the_openings_that_failed():
+    demos = _episodes_with_final_lids([70.0, 40.0, 65.0, 59.0])
+    assert kept_demonstrations(demos, "all", DEFAULT_SUITCASE) is demos
+    kept = kept_demonstrations(demos, "opened", DEFAULT_SUITCASE)
+    np.testing.assert_array_equal(kept.episode, np.repeat([0, 1], 3))     # renumbered
+    np.testing.assert_allclose(np.degrees(kept.extras[LID_ANGLE][2::3]), [70.0, 65.0])
+    with pytest.raises(ValueError, match="only 1 of the demonstrations opened the lid"):
+        kept_demonstrations(_episodes_with_final_lids([70.0, 10.0]), "opened", DEFAULT_SUITCASE)
 
 
 def test_suitcase_modes_are_chosen_in_closed_loop_by_default_and_set_k_for_the_models():

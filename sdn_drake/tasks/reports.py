@@ -329,8 +329,9 @@ def suitcase_report(result, config) -> str:
              f"with K = {k} ("
              + (f"chosen by the `{m['modes_chosen_by']}` criterion" if m['selection'] else 'set')
              + "), "
-             f"{d['episodes']} kinesthetic demonstrations of "
+             f"{d['recorded_episodes']} kinesthetic demonstrations of "
              f"which {d['demonstrations_opened']} leave the lid past {opened:.0f}°, "
+             f"{d['episodes']} learned from (`{config.keep_demonstrations}`), "
              f"{d['frames']} frames of {d['image_size']}×{d['image_size']} RGB, "
              f"{d['training_frames']} of them used for training: `{config.training_frames}`). "
              f"Demonstration actions: `{d['action_source']}`. The law is u = −kp (q − goal) − kd v with the "

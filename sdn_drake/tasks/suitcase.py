@@ -54,6 +54,7 @@ NUM_MODES = 2
 from the data by default."""
 MODELS = ("sdn", "cnn", "mdn")
 TRAINING_FRAMES = ("holding", "all")
+KEEP_DEMONSTRATIONS = ("all", "opened")
 RESTART_CHOICES = ("closed_loop", "likelihood")
 DEMONSTRATION_NOISE = DemonstrationNoise()
 """The per-episode variation of the pipeline's kinesthetic demonstrations."""
@@ -98,7 +99,10 @@ def suitcase_baseline_config(**overrides) -> BaselineConfig:
 class SuitcasePipelineConfig:
     """Everything the suitcase pipeline does; the same config and seed give the same numbers.
 
-    ``demonstrations``: kinesthetic openings recorded; ``action_source``: what a
+    ``demonstrations``: kinesthetic openings recorded; ``keep_demonstrations``: which of them
+    every later stage learns from and imitates, ``"all"`` (default) or ``"opened"``: only those
+    whose lid ended above the spec's ``opened_angle`` (as a person discards the openings that
+    failed; :func:`kept_demonstrations`); ``action_source``: what a
     demonstration's action is (see :func:`~sdn_drake.diagrams.suitcase.record_demonstrations`);
     ``training_frames``: ``"all"`` (default) trains on every frame; ``"holding"`` only on the
     frames where the arm holds still after it has moved (:func:`holding_frames`, from the states
@@ -123,6 +127,7 @@ class SuitcasePipelineConfig:
     seed: int = 0
     num_seeds: int = 5
     demonstrations: int = 15
+    keep_demonstrations: str = "all"
     action_source: str = "motion"
     training_frames: str = "all"
     modes: str | int = "auto"
@@ -152,6 +157,9 @@ class SuitcasePipelineConfig:
         if self.restart_choice not in RESTART_CHOICES:
             raise ValueError(f"restart_choice must be one of {RESTART_CHOICES}, got "
                              f"{self.restart_choice!r}")
+        if self.keep_demonstrations not in KEEP_DEMONSTRATIONS:
+            raise ValueError(f"keep_demonstrations must be one of {KEEP_DEMONSTRATIONS}, got "
+                             f"{self.keep_demonstrations!r}")
         if self.training_frames not in TRAINING_FRAMES:
             raise ValueError(f"training_frames must be one of {TRAINING_FRAMES}, got "
                              f"{self.training_frames!r}")
@@ -309,6 +317,21 @@ def holding_frames(demos: Demonstrations, speed: float, moved: float) -> np.ndar
         distance = np.abs(q[rows] - q[rows][0]).max(-1)
         keep[rows] = np.maximum.accumulate(distance) > moved
     return keep & (np.abs(v).max(-1) < speed)
+
+
+def kept_demonstrations(demos: Demonstrations, keep: str, spec: SuitcaseSpec) -> Demonstrations:
+    """The recorded episodes the pipeline learns from: ``keep="all"``, or ``"opened"``: those
+    whose final lid angle is above ``spec.opened_angle`` (the lid angle is logged, never fed to
+    a controller), renumbered 0, 1, ... ValueError when fewer than two are left."""
+    if keep not in KEEP_DEMONSTRATIONS:
+        raise ValueError(f"keep must be one of {KEEP_DEMONSTRATIONS}, got {keep!r}")
+    if keep == "all":
+        return demos
+    opened = np.unique(demos.episode)[lid_angles_per_episode(demos, "final") > spec.opened_angle]
+    if len(opened) < 2:
+        raise ValueError(f"only {len(opened)} of the demonstrations opened the lid past "
+                         f"{np.degrees(spec.opened_angle):.0f} deg: record more")
+    return Demonstrations.concatenate([demos.select(np.isin(demos.episode, opened))])
 
 
 def training_demonstrations(demos: Demonstrations, config) -> Demonstrations:
@@ -511,8 +534,9 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
     goals = suitcase_goals(spec)
     with atomic_output_dir(out, force=force) as work:
         t0 = time.perf_counter()
-        demos = record_stage(spec, config, progress)
+        recorded = record_stage(spec, config, progress)
         timings["recording_s"] = time.perf_counter() - t0
+        demos = kept_demonstrations(recorded, config.keep_demonstrations, spec)
         data_path = work / "suitcase_demonstrations.npz"
         demos.save(data_path)
 
@@ -573,8 +597,8 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
 
         figures_stage(work, demos, loops["sdn"][1], goals, spec, selection)
         timings["total_s"] = time.perf_counter() - started
-        render_fps = len(demos) / max(demos.metadata["render_seconds"], 1e-9)
-        simulated = len(demos) * spec.control_period
+        render_fps = len(recorded) / max(recorded.metadata["render_seconds"], 1e-9)
+        simulated = len(recorded) * spec.control_period
         result = SuitcaseResult(
             checkpoint="sdn.npz", num_modes=num_modes,
             modes_chosen_by=selection.criterion if selection is not None else "config",
@@ -589,13 +613,14 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
             closed_loop={name: loop[0] for name, loop in loops.items()},
             opened_angle_deg=float(np.degrees(spec.opened_angle)),
             data={"frames": len(demos), "episodes": demos.num_episodes,
+                  "recorded_episodes": recorded.num_episodes,
                   "training_frames": len(training_demonstrations(demos, config)),
                   "image_size": spec.image_size, "action_source": config.action_source,
                   "demonstrations_opened": int(np.sum(
-                      lid_angles_per_episode(demos, "final") > spec.opened_angle)),
+                      lid_angles_per_episode(recorded, "final") > spec.opened_angle)),
                   "render_fps": render_fps,
-                  "sim_seconds": demos.metadata["sim_seconds"],
-                  "sim_seconds_per_simulated_second": demos.metadata["sim_seconds"]
+                  "sim_seconds": recorded.metadata["sim_seconds"],
+                  "sim_seconds_per_simulated_second": recorded.metadata["sim_seconds"]
                   / simulated, "time_step_s": spec.time_step,
                   "lid_extra": LID_ANGLE,
                   "via_noise_deg": float(np.degrees(DEMONSTRATION_NOISE.via_noise)),
