@@ -56,17 +56,18 @@ class SwitchPerceptron:
         self._state = np.zeros((2 * n, 1), order="F")
         self._logits = np.zeros((policy.num_modes, 1), order="F")
 
-    def logits(self, state: np.ndarray) -> np.ndarray:
-        """The switch logits (K,) of one state (2n,); the state is not checked."""
+    def _evaluate(self, state: np.ndarray) -> np.ndarray:
         self._state[:, 0] = state
         self.system.BatchOutput(self.context, self._state, self._logits)
-        return self._logits[:, 0].copy()
+        return self._logits
+
+    def logits(self, state: np.ndarray) -> np.ndarray:
+        """The switch logits (K,) of one state (2n,); the state is not checked."""
+        return self._evaluate(state)[:, 0].copy()
 
     def mode(self, state: np.ndarray) -> int:
         """The argmax mode of one state (2n,); the state is not checked."""
-        self._state[:, 0] = state
-        self.system.BatchOutput(self.context, self._state, self._logits)
-        return int(self._logits.argmax())
+        return int(self._evaluate(state).argmax())
 
 
 def _perceptron_input_order(periodic: np.ndarray) -> list[int]:
