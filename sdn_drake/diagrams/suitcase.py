@@ -588,9 +588,12 @@ def motion_actions(demos: Demonstrations) -> Demonstrations:
 def record_demonstrations(count: int, seed: int = 0, spec: SuitcaseSpec = DEFAULT_SUITCASE,
                           noise: DemonstrationNoise = DemonstrationNoise(),
                           render: bool = True, action_source: str = "motion",
-                          progress: str | None = None) -> Demonstrations:
+                          progress: str | None = None, starts=None,
+                          lid_angles=None) -> Demonstrations:
     """``count`` kinesthetic suitcase openings (see :mod:`sdn_drake.systems.kinesthetic`) from
-    seeded start postures (:func:`sample_start_postures`), each ``noise.episode_time`` s
+    seeded start postures (:func:`sample_start_postures`), or from the arm postures ``starts``
+    (count, 8) where given, with the lid at ``lid_angles`` (count,) rad (default closed), arm
+    and lid at rest; each ``noise.episode_time`` s
     long, simulated with contact and recorded at the control period. The guiding hand's
     stiffness and damping vary per episode around the law's ``spec.kp`` and ``spec.kd``.
 
@@ -608,7 +611,14 @@ def record_demonstrations(count: int, seed: int = 0, spec: SuitcaseSpec = DEFAUL
         raise ValueError(f"action_source must be one of {ACTION_SOURCES}, got "
                          f"{action_source!r}")
     rng = np.random.default_rng(seed)
-    starts = sample_start_postures(count, seed, spec)
+    if starts is None:
+        starts = sample_start_postures(count, seed, spec)
+    starts = np.asarray(starts, dtype=float)
+    if starts.shape != (count, NUM_ARM):
+        raise ValueError(f"starts must have shape ({count}, {NUM_ARM}), got {starts.shape}")
+    lid_angles = np.zeros(count) if lid_angles is None else np.asarray(lid_angles, dtype=float)
+    if lid_angles.shape != (count,):
+        raise ValueError(f"lid_angles must have shape ({count},), got {lid_angles.shape}")
     goals = suitcase_goals(spec)
     demonstrator = KinestheticDemonstrator(NUM_ARM, spec.control_period)
     runner = SuitcaseRunner(build_suitcase_diagram(demonstrator, spec, render), "phase")
@@ -617,7 +627,7 @@ def record_demonstrations(count: int, seed: int = 0, spec: SuitcaseSpec = DEFAUL
     frames = int(math.ceil(noise.episode_time / spec.control_period))
     for e in tqdm(range(count), desc=progress, disable=progress is None, leave=False):
         plan = sample_plan(starts[e], goals, rng, spec.kp, spec.kd, noise)
-        runner.reset(starts[e])
+        runner.reset(starts[e], lid_angles[e])
         demonstrator.set_plan(runner.controller_context, plan)
         episodes.append(runner.run(frames + extra_frame, episode=e, record_images=render))
     demos = concatenate(episodes)

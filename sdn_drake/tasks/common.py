@@ -37,13 +37,14 @@ def train_and_save(model: str, demos: Demonstrations, family: PidLawFamily, conf
 
 
 def train_stage(job: Callable, config, data_path: Path, checkpoints: Path, progress: bool,
-                baselines=("cnn", "mdn")) -> dict:
-    """SDN restarts (seeds seed, seed + 1, ...) and the baselines, each by ``job(kind,
-    data_path, seed, config, out_path)`` as ``config.execution`` says; histories by (kind,
-    seed)."""
-    checkpoints.mkdir()
+                baselines=("cnn", "mdn"), restarts: bool = True) -> dict:
+    """SDN restarts (seeds seed, seed + 1, ..., ``config.num_seeds`` of them; none with
+    ``restarts=False``) and the baselines, each by ``job(kind, data_path, seed, config,
+    out_path)`` as ``config.execution`` says, into ``checkpoints`` (created if missing);
+    histories by (kind, seed)."""
+    checkpoints.mkdir(exist_ok=True)
     jobs = [("sdn", config.seed + i, checkpoints / f"sdn_seed{config.seed + i}.npz")
-            for i in range(config.num_seeds)]
+            for i in range(config.num_seeds if restarts else 0)]
     jobs += [(kind, config.seed, checkpoints / f"{kind}.npz") for kind in baselines]
     histories = {}
     for kind, seed, history in run_jobs(

@@ -317,6 +317,29 @@ def _sdn_modes_lines(m: dict) -> list[str]:
     return lines + [""]
 
 
+def _corrections_lines(m: dict, config) -> list[str]:
+    """The suitcase's rounds of kinesthetic corrections, if any."""
+    if not m["corrections"]:
+        return []
+    opened = m["opened_angle_deg"]
+    lines = ["## Kinesthetic corrections", "",
+             f"Up to {config.corrections.rounds} rounds (`corrections`). Each drives the arm with "
+             f"the chosen SDN restart from {config.corrections.postures} new start postures; "
+             f"where the lid stays below {opened:.0f}°, the guiding hand takes over from where "
+             "the arm came to rest and demonstrates the opening from there. The corrections "
+             "that open the lid join the demonstrations, the restarts are retrained and the "
+             "restart chosen again; the rounds stop when the SDN opens the lid from every "
+             "posture. The tables above are of the restarts after the last round; the CNN and "
+             "the MDN are trained on the same final demonstrations.", "",
+             "| round | SDN opened the lid | corrections recorded | kept (lid opened) | "
+             "demonstrations after | restart chosen |", "|---|---|---|---|---|---|"]
+    for r in m["corrections"]:
+        chosen = "–" if r["chosen_seed"] is None else str(r["chosen_seed"])
+        lines.append(f"| {r['round']} | {r['sdn_successes']}/{r['postures']} | "
+                     f"{r['corrections']} | {r['kept']} | {r['episodes']} | {chosen} |")
+    return lines + [""]
+
+
 def suitcase_report(result, config) -> str:
     """report.md of the suitcase pipeline, from its SuitcaseResult and config."""
     m = result.to_dict()
@@ -331,7 +354,10 @@ def suitcase_report(result, config) -> str:
              + "), "
              f"{d['recorded_episodes']} kinesthetic demonstrations of "
              f"which {d['demonstrations_opened']} leave the lid past {opened:.0f}°, "
-             f"{d['episodes']} learned from (`{config.keep_demonstrations}`), "
+             f"{d['episodes'] - d['correction_episodes']} learned from "
+             f"(`{config.keep_demonstrations}`)"
+             + (f" and {d['correction_episodes']} corrections" if m["corrections"] else "")
+             + ", "
              f"{d['frames']} frames of {d['image_size']}×{d['image_size']} RGB, "
              f"{d['training_frames']} of them used for training: `{config.training_frames}`). "
              f"Demonstration actions: `{d['action_source']}`. The law is u = −kp (q − goal) − kd v with the "
@@ -367,7 +393,8 @@ def suitcase_report(result, config) -> str:
     lines += ["", f"Goals consistent across restarts: largest deviation of a restart's goal "
               f"from the restarts' mean {spread:.2f}° (target ≤ "
               f"{SUITCASE_TARGETS['restart_spread_deg']}°: "
-              f"{'met' if spread <= SUITCASE_TARGETS['restart_spread_deg'] else 'missed'}).", "",
+              f"{'met' if spread <= SUITCASE_TARGETS['restart_spread_deg'] else 'missed'}).", ""]
+    lines += _corrections_lines(m, config) + [
               "## Closed loop from images", "",
               f"Each model drives the arm from the rendered head-camera image (and the joint "
               f"state the PD law reads) for {config.duration:g} s from {config.trials} start "

@@ -8,7 +8,9 @@ well each K drives the arm in closed loop on held-out demonstrations
 (:mod:`sdn_drake.models.selection`, ``criterion="closed_loop"``), or take it from ``modes``;
 train image SDN restarts at that K (the PD family with known gains and learned goals), a CNN
 and an MDN (K components) on the same frames in worker processes; choose the restart that
-imitates the demonstrations best in closed loop (no labels); score the goals against the
+imitates the demonstrations best in closed loop (no labels); where ``corrections`` asks,
+let the guiding hand correct that restart where it fails from new postures and retrain
+(:class:`CorrectionConfig`); score the goals against the
 hand-picked ones and across restarts (evaluation only); drive the arm from the rendered image
 alone with every model, from start postures not in the demonstrations; write
 ``metrics.json``, ``report.md`` and figures into ``out`` (atomically).
@@ -63,6 +65,9 @@ LID_PROBE_DEG = (0.0, 3.0, 6.0, 12.0)
 CLOSED_LOOP_SEED_OFFSET = 1000
 """Closed-loop start postures are drawn with seed ``config.seed + 1000``, the demonstrations'
 with ``config.seed``: different postures."""
+CORRECTION_SEED_OFFSET = 2000
+"""Round r of the corrections draws its start postures and the hand's plans with seed
+``config.seed + 2000 + r``: postures neither in the demonstrations nor in the trials."""
 
 
 def suitcase_sdn_config(**overrides) -> SdnConfig:
@@ -96,6 +101,34 @@ def suitcase_baseline_config(**overrides) -> BaselineConfig:
 
 
 @dataclass
+class CorrectionConfig:
+    """Kinesthetic corrections of the learned controller, DAgger-style (Ross et al., 2011):
+    ``rounds`` at most (0: none), each from ``postures`` new start postures.
+
+    A round drives the arm with the chosen SDN restart from the round's postures. Where the lid
+    stays below the spec's ``opened_angle`` (the person watching sees it fail), the guiding
+    hand takes over from where the arm came to rest and demonstrates the opening from there:
+    the pipeline's own demonstrator, its plan drawn afresh. The corrections that open the lid
+    join the demonstrations, as a person discards the ones that failed; the SDN restarts are
+    retrained on them and the restart chosen again. The rounds stop early when the SDN opens
+    the lid from every posture of a round. The images of a stalled arm at rest under the lip
+    are what the demonstrations lack: the hand never rests there, so the switch has never
+    seen that view and reads the closed lid as "move under the lip"."""
+
+    rounds: int = 0
+    postures: int = 15
+
+    def __post_init__(self):
+        self.validate()
+
+    def validate(self):
+        if self.rounds < 0:
+            raise ValueError(f"corrections.rounds must be >= 0, got {self.rounds}")
+        if self.postures < 1:
+            raise ValueError(f"corrections.postures must be >= 1, got {self.postures}")
+
+
+@dataclass
 class SuitcasePipelineConfig:
     """Everything the suitcase pipeline does; the same config and seed give the same numbers.
 
@@ -121,7 +154,10 @@ class SuitcasePipelineConfig:
     every demonstration's own first posture), ``"likelihood"`` the lowest training NLL. The
     restarts' likelihoods tie (within about 0.01 nats per frame) while some of them
     drive the arm to rest under the lip, so the default scores what the controller is for.
-    ``trials``: closed-loop runs per model from new start postures, ``duration`` s each.
+    ``corrections``: rounds of kinesthetic corrections after the first training
+    (:class:`CorrectionConfig`; the CNN and MDN are trained once, on the demonstrations with
+    every kept correction). ``trials``: closed-loop runs per model from new start postures,
+    ``duration`` s each.
     """
 
     seed: int = 0
@@ -138,6 +174,7 @@ class SuitcasePipelineConfig:
     encoder: ImageEncoderSpec = field(default_factory=ImageEncoderSpec)
     sdn: SdnConfig = field(default_factory=suitcase_sdn_config)
     baseline: BaselineConfig = field(default_factory=suitcase_baseline_config)
+    corrections: CorrectionConfig = field(default_factory=CorrectionConfig)
     trials: int = 10
     duration: float = 7.0
     execution: ExecutionConfig = field(default_factory=ExecutionConfig)
@@ -179,6 +216,10 @@ class SuitcasePipelineConfig:
             raise ValueError(f"selection must be a ModeSelectionConfig, got "
                              f"{type(self.selection).__name__}")
         self.selection.validate()
+        if not isinstance(self.corrections, CorrectionConfig):
+            raise ValueError(f"corrections must be a CorrectionConfig, got "
+                             f"{type(self.corrections).__name__}")
+        self.corrections.validate()
 
     def at_modes(self, num_modes: int) -> "SuitcasePipelineConfig":
         """This config with the SDN's K and the MDN's components set to ``num_modes`` (what
@@ -227,6 +268,19 @@ class ClosedLoopTrials:
 
 
 @dataclass
+class CorrectionRound:
+    """One round of kinesthetic corrections (:class:`CorrectionConfig`)."""
+
+    round: int
+    postures: int
+    sdn_successes: int        # the SDN chosen before this round, from the round's postures
+    corrections: int          # recorded: one per posture where the lid stayed shut
+    kept: int                 # of them, those that opened the lid (added to the data)
+    episodes: int             # demonstrations learned from after this round
+    chosen_seed: int | None = None   # the restart chosen after retraining (None: no retrain)
+
+
+@dataclass
 class SuitcaseResult:
     """What the pipeline measured: ``metrics.json`` is ``asdict`` of this."""
 
@@ -242,6 +296,7 @@ class SuitcaseResult:
     phase_coverage: dict                            # what the demonstrations show
     sdn_seeds: list[GoalRestart]
     closed_loop: dict[str, ClosedLoopTrials]
+    corrections: list[CorrectionRound]              # empty without corrections
     opened_angle_deg: float
     data: dict
     config: dict
@@ -444,6 +499,7 @@ def score_restarts(checkpoints: Path, histories: dict, demos: Demonstrations,
     ``tracking`` error (by seed) where that is given, else the lowest marginal NLL; neither
     uses labels."""
     rows, goal_sets = [], []
+    chosen = chosen_restart(histories, tracking)
     for (kind, seed), history in histories.items():
         if kind != "sdn":
             continue
@@ -457,10 +513,86 @@ def score_restarts(checkpoints: Path, histories: dict, demos: Demonstrations,
                                    policy.num_modes, NUM_MODES)
         rows.append(GoalRestart(seed, error.tolist(), float(agreement), history["final_nll"],
                                 history["seconds"],
-                                None if tracking is None else tracking[seed]))
-    min(rows, key=lambda r: r.training_nll if tracking is None else r.tracking_error
-        ).chosen = True
+                                None if tracking is None else tracking[seed],
+                                chosen=seed == chosen))
     return rows, goal_sets
+
+
+def chosen_restart(histories: dict, tracking: dict[int, float] | None) -> int:
+    """The seed of the SDN restart kept: the least closed-loop ``tracking`` error where that
+    is given, else the lowest training NLL (the first on ties)."""
+    seeds = [seed for kind, seed in histories if kind == "sdn"]
+    return min(seeds, key=lambda seed: histories[("sdn", seed)]["final_nll"]
+               if tracking is None else tracking[seed])
+
+
+def restarts_stage(work: Path, config: SuitcasePipelineConfig, data_path: Path,
+                   spec: SuitcaseSpec, progress: bool, timings: dict, baselines=MODELS[1:]
+                   ) -> tuple[dict, dict[int, float] | None]:
+    """The SDN restarts (and ``baselines``) trained on the saved demonstrations into
+    ``work/checkpoints``, replacing the restarts of an earlier round, and each restart's
+    closed-loop :func:`tracking_error` on them where ``restart_choice="closed_loop"``;
+    (histories, tracking by seed or None). Adds its seconds to ``timings``."""
+    t0 = time.perf_counter()
+    histories = train_stage(_train_job, config, data_path, work / "checkpoints", progress,
+                            baselines)
+    timings["training_s"] = timings.get("training_s", 0.0) + time.perf_counter() - t0
+    if config.restart_choice != "closed_loop":
+        return histories, None
+    t0 = time.perf_counter()
+    seeds = [seed for kind, seed in histories if kind == "sdn"]
+    jobs = [(str(work / "checkpoints" / f"sdn_seed{seed}.npz"), str(data_path), spec)
+            for seed in seeds]
+    errors = list(run_jobs(_tracking_job, jobs, config.execution,
+                           "choosing the restart" if progress else None, unit="restart"))
+    timings["restart_choice_s"] = (timings.get("restart_choice_s", 0.0)
+                                   + time.perf_counter() - t0)
+    return histories, dict(zip(seeds, errors))
+
+
+def corrections_stage(work: Path, demos: Demonstrations, config: SuitcasePipelineConfig,
+                      data_path: Path, spec: SuitcaseSpec, progress: bool, timings: dict,
+                      histories: dict, tracking: dict[int, float] | None):
+    """The rounds of :class:`CorrectionConfig`: (demonstrations with the kept corrections,
+    the last restarts' histories and tracking errors, the rounds' records). Saves the grown
+    demonstrations to ``data_path``."""
+    rounds = []
+    for number in range(1, config.corrections.rounds + 1):
+        t0 = time.perf_counter()
+        seed = config.seed + CORRECTION_SEED_OFFSET + number
+        starts = sample_start_postures(config.corrections.postures, seed, spec)
+        checkpoint = work / "checkpoints" / f"sdn_seed{chosen_restart(histories, tracking)}.npz"
+        rollout = run_closed_loop(controller_for(checkpoint), starts, config.duration, spec,
+                                  render=True,
+                                  progress=f"corrections {number}: SDN" if progress else None)
+        failed = np.flatnonzero(lid_angles_per_episode(rollout, "final") <= spec.opened_angle)
+        record = CorrectionRound(number, len(starts), len(starts) - len(failed), len(failed),
+                                 0, demos.num_episodes)
+        rounds.append(record)
+        if len(failed):
+            last = [np.flatnonzero(rollout.episode == e)[-1] for e in failed]
+            corrections = record_demonstrations(
+                len(failed), seed, spec, noise=DEMONSTRATION_NOISE,
+                action_source=config.action_source,
+                progress=f"corrections {number}: hand" if progress else None,
+                starts=rollout.states[last, :rollout.num_joints],
+                lid_angles=rollout.extras[LID_ANGLE][last])
+            opened = np.unique(corrections.episode)[
+                lid_angles_per_episode(corrections, "final") > spec.opened_angle]
+            record.kept = len(opened)
+        timings["corrections_s"] = timings.get("corrections_s", 0.0) + time.perf_counter() - t0
+        if not len(failed):
+            break
+        if not record.kept:
+            continue
+        demos = Demonstrations.concatenate(
+            [demos, corrections.select(np.isin(corrections.episode, opened))])
+        record.episodes = demos.num_episodes
+        demos.save(data_path)
+        histories, tracking = restarts_stage(work, config, data_path, spec, progress, timings,
+                                             baselines=())
+        record.chosen_seed = chosen_restart(histories, tracking)
+    return demos, histories, tracking, rounds
 
 
 def modes_table(policy: Policy, demos: Demonstrations, goals: np.ndarray) -> list[dict]:
@@ -552,20 +684,18 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
             num_modes = config.modes
         trained = config.at_modes(num_modes)
 
-        t0 = time.perf_counter()
-        histories = train_stage(_train_job, trained, data_path, work / "checkpoints", progress)
-        timings["training_s"] = time.perf_counter() - t0
-        tracking = None
-        if config.restart_choice == "closed_loop":
+        # With corrections the baselines are trained once, on the final demonstrations.
+        correcting = config.corrections.rounds > 0
+        histories, tracking = restarts_stage(work, trained, data_path, spec, progress, timings,
+                                             baselines=() if correcting else MODELS[1:])
+        rounds = []
+        if correcting:
+            demos, histories, tracking, rounds = corrections_stage(
+                work, demos, trained, data_path, spec, progress, timings, histories, tracking)
             t0 = time.perf_counter()
-            seeds = [seed for kind, seed in histories if kind == "sdn"]
-            jobs = [(str(work / "checkpoints" / f"sdn_seed{seed}.npz"), str(data_path), spec)
-                    for seed in seeds]
-            errors = list(run_jobs(_tracking_job, jobs, config.execution,
-                                   "choosing the restart" if progress else None,
-                                   unit="restart"))
-            tracking = dict(zip(seeds, errors))
-            timings["restart_choice_s"] = time.perf_counter() - t0
+            histories.update(train_stage(_train_job, trained, data_path, work / "checkpoints",
+                                         progress, MODELS[1:], restarts=False))
+            timings["training_s"] += time.perf_counter() - t0
         rows, goal_sets = score_restarts(work / "checkpoints", histories, demos, goals,
                                          tracking)
         chosen = next(i for i, r in enumerate(rows) if r.chosen)
@@ -610,10 +740,11 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
             restart_spread_deg=restart_spread_deg(goal_sets), sdn_seeds=rows,
             lid_probe=lid_probe(Policy(work / "sdn.npz"), goals, spec),
             phase_coverage=phase_coverage(demos, goals),
-            closed_loop={name: loop[0] for name, loop in loops.items()},
+            closed_loop={name: loop[0] for name, loop in loops.items()}, corrections=rounds,
             opened_angle_deg=float(np.degrees(spec.opened_angle)),
             data={"frames": len(demos), "episodes": demos.num_episodes,
                   "recorded_episodes": recorded.num_episodes,
+                  "correction_episodes": sum(r.kept for r in rounds),
                   "training_frames": len(training_demonstrations(demos, config)),
                   "image_size": spec.image_size, "action_source": config.action_source,
                   "demonstrations_opened": int(np.sum(
