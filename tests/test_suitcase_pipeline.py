@@ -15,8 +15,9 @@ from sdn_drake.policy import Policy
 from sdn_drake.systems import LawPolicyController, SdnController, controller_for
 from sdn_drake.tasks.execution import ExecutionConfig
 from sdn_drake.tasks import reports
-from sdn_drake.tasks.suitcase import (SuitcasePipelineConfig, kept_demonstrations, match_modes,
-                                      restart_spread_deg, run_suitcase_pipeline)
+from sdn_drake.tasks.suitcase import (CorrectionConfig, SuitcasePipelineConfig, chosen_restart,
+                                      kept_demonstrations, match_modes, restart_spread_deg,
+                                      run_suitcase_pipeline)
 
 TINY_SEARCH = ModeSelectionConfig(max_modes=2, restarts=1, epochs=1, patience=1,
                                   criterion="closed_loop")
@@ -91,6 +92,31 @@ def test_auto_modes_choose_k_before_training_and_report_the_curve(tmp_path):
 
 
 @pytest.mark.slow
+def test_corrections_add_the_openings_the_hand_demonstrates_where_the_sdn_fails(tmp_path):
+    out = tmp_path / "run"
+    config = SuitcasePipelineConfig.quick(corrections=CorrectionConfig(rounds=1, postures=2),
+                                          action_source="command",
+                                          execution=ExecutionConfig(workers=1))
+    result = run_suitcase_pipeline(out, config, progress=False)
+    metrics = json.loads((out / "metrics.json").read_text())
+    [round_one] = metrics["corrections"]
+    assert round_one["postures"] == 2 and round_one["round"] == 1
+    # quick: 2 s are too short to open the lid, so the hand corrects every posture
+    assert round_one["sdn_successes"] == 0 and round_one["corrections"] == 2
+    kept = round_one["kept"]
+    assert 0 <= kept <= 2 and metrics["data"]["correction_episodes"] == kept
+    assert round_one["episodes"] == 3 + kept == metrics["data"]["episodes"]
+    saved = Demonstrations.load(out / "suitcase_demonstrations.npz")
+    assert saved.num_episodes == 3 + kept                 # what the models were trained on
+    assert (round_one["chosen_seed"] is None) == (kept == 0)
+    assert result.corrections[0].kept == kept and "corrections_s" in metrics["timings"]
+    report = (out / "report.md").read_text()
+    assert "## Kinesthetic corrections" in report and "| 1 | 0/2 | 2 |" in report
+    for name in ("sdn.npz", "checkpoints/cnn.npz", "checkpoints/mdn.npz"):
+        assert (out / name).is_file(), name
+
+
+@pytest.mark.slow
 def test_baselines_drive_the_same_pd_law_from_images(quick_suitcase_run):
     out, _ = quick_suitcase_run
     sdn = controller_for(out / "sdn.npz")
@@ -137,6 +163,23 @@ def test_suitcase_config_rejects_bad_values():
         SuitcasePipelineConfig(selection={"max_modes": 3})
     with pytest.raises(ValueError, match="keep_demonstrations must be one of"):
         SuitcasePipelineConfig(keep_demonstrations="best")
+    with pytest.raises(ValueError, match="corrections.rounds must be >= 0"):
+        SuitcasePipelineConfig(corrections=CorrectionConfig(rounds=-1))
+    with pytest.raises(ValueError, match="corrections.postures must be >= 1"):
+        CorrectionConfig(postures=0)
+    with pytest.raises(ValueError, match="corrections must be a CorrectionConfig"):
+        SuitcasePipelineConfig(corrections={"rounds": 2})
+    with pytest.raises(ConfigError, match="rounds"):
+        config_from_yaml(SuitcasePipelineConfig, "corrections: {rounds: -2}\n", "test")
+    assert config_from_yaml(SuitcasePipelineConfig, "corrections: {rounds: 3}\n",
+                            "test").corrections == CorrectionConfig(rounds=3)
+
+
+def test_the_restart_kept_is_the_best_in_closed_loop_else_by_likelihood():
+    histories = {("sdn", 4): {"final_nll": 1.0}, ("sdn", 5): {"final_nll": 0.5},
+                 ("cnn", 4): {"final_nll": -9.0}}
+    assert chosen_restart(histories, None) == 5
+    assert chosen_restart(histories, {4: 0.1, 5: 0.3}) == 4
 
 
 def _episodes_with_final_lids(final_lids_deg):

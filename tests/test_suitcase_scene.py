@@ -176,6 +176,18 @@ def test_pd_without_the_opening_mode_does_not_open_the_lid():
     assert lid_angles_per_episode(rec, "max")[0] < math.radians(5.0)
 
 
+def test_demonstrations_start_where_they_are_asked_to():
+    """A correction starts from the posture (and lid angle) where a controller left the arm."""
+    start = sample_start_postures(1, 7, SPEC)
+    demos = record_demonstrations(1, 3, SPEC, DemonstrationNoise(episode_time=0.2), render=False,
+                                  action_source="command", starts=start, lid_angles=[0.05])
+    # the first row is recorded after the discrete plant's first 1 ms step, from rest
+    np.testing.assert_allclose(demos.states[0, :NUM_ARM], start[0], atol=1e-4)
+    assert np.abs(demos.states[0, NUM_ARM:]).max() < 0.05
+    assert demos.extras[LID_ANGLE][0] == pytest.approx(0.05, abs=1e-3)
+    assert len(demos) == 4 and np.all(demos.episode == 0)
+
+
 def test_bad_input_gets_clear_errors():
     with pytest.raises(ValueError, match="goals must have shape"):
         OracleSwitchController(SPEC, np.zeros((3, NUM_ARM)))
@@ -190,6 +202,10 @@ def test_bad_input_gets_clear_errors():
             np.zeros(3))
     with pytest.raises(ValueError, match="action_source"):
         record_demonstrations(1, action_source="torque")
+    with pytest.raises(ValueError, match=r"starts must have shape \(2, 8\)"):
+        record_demonstrations(2, starts=np.zeros((1, NUM_ARM)))
+    with pytest.raises(ValueError, match=r"lid_angles must have shape \(1,\)"):
+        record_demonstrations(1, starts=np.zeros((1, NUM_ARM)), lid_angles=[0.1, 0.2])
     with pytest.raises(ValueError, match="no extras"):
         lid_angles_per_episode(Demonstrations(np.zeros((2, 2)), np.zeros((2, 1)), [0, 1],
                                               [0, 0]))

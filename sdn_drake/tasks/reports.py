@@ -356,7 +356,7 @@ def suitcase_report(result, config) -> str:
              f"which {d['demonstrations_opened']} leave the lid past {opened:.0f}°, "
              f"{d['episodes'] - d['correction_episodes']} learned from "
              f"(`{config.keep_demonstrations}`)"
-             + (f" and {d['correction_episodes']} corrections" if m["corrections"] else "")
+             + (f" and {d['correction_episodes']} correction(s)" if m["corrections"] else "")
              + ", "
              f"{d['frames']} frames of {d['image_size']}×{d['image_size']} RGB, "
              f"{d['training_frames']} of them used for training: `{config.training_frames}`). "
