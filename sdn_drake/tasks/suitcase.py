@@ -113,7 +113,9 @@ class CorrectionConfig:
     retrained on them and the restart chosen again. The rounds stop early when the SDN opens
     the lid from every posture of a round. The images of a stalled arm at rest under the lip
     are what the demonstrations lack: the hand never rests there, so the switch has never
-    seen that view and reads the closed lid as "move under the lip"."""
+    seen that view and reads the closed lid as "move under the lip". Each round retrains and
+    rescores every restart on the grown demonstrations: minutes per round (the README gives
+    what it measured)."""
 
     rounds: int = 0
     postures: int = 15
