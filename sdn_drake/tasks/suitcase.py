@@ -106,7 +106,7 @@ class CorrectionConfig:
     ``rounds`` at most (0: none), each from ``postures`` new start postures.
 
     A round drives the arm with the chosen SDN restart from the round's postures. Where the lid
-    stays below the spec's ``opened_angle`` (the person watching sees it fail), the guiding
+    does not open past the spec's ``opened_angle`` (the person watching sees it fail), the guiding
     hand takes over from where the arm came to rest and demonstrates the opening from there:
     the pipeline's own demonstrator, its plan drawn afresh. The corrections that open the lid
     join the demonstrations, as a person discards the ones that failed; the SDN restarts are
