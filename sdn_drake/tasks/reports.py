@@ -325,8 +325,8 @@ def _corrections_lines(m: dict, config) -> list[str]:
     lines = ["## Kinesthetic corrections", "",
              f"Up to {config.corrections.rounds} rounds (`corrections`). Each drives the arm with "
              f"the chosen SDN restart from {config.corrections.postures} new start postures; "
-             f"where the lid stays below {opened:.0f}°, the guiding hand takes over from where "
-             "the arm came to rest and demonstrates the opening from there. The corrections "
+             f"where the lid does not open past {opened:.0f}°, the guiding hand takes over from "
+             "where the arm came to rest and demonstrates the opening from there. The corrections "
              "that open the lid join the demonstrations, the restarts are retrained and the "
              "restart chosen again; the rounds stop when the SDN opens the lid from every "
              "posture. The tables above are of the restarts after the last round; the CNN and "
