@@ -154,6 +154,8 @@ def test_suitcase_config_rejects_bad_values():
         SuitcasePipelineConfig(restart_choice="best")
     with pytest.raises(ValueError, match="trials must be >= 1"):
         SuitcasePipelineConfig(trials=0)
+    with pytest.raises(ValueError, match="under_lip_demonstrations must be >= 0"):
+        SuitcasePipelineConfig(under_lip_demonstrations=-1)
     for bad in (0, -1, "0", "two", "2.5", 2.5, True, None):
         with pytest.raises(ValueError, match="modes must be 'auto' or a whole number"):
             SuitcasePipelineConfig(modes=bad)

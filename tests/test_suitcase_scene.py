@@ -12,7 +12,8 @@ from sdn_drake.diagrams.suitcase import (DEFAULT_SUITCASE, LID_ANGLE, NUM_ARM, S
                                          build_suitcase_diagram, lid_angles_per_episode,
                                          motion_actions, record_demonstrations,
                                          run_closed_loop, sample_start_postures,
-                                         suitcase_goals, suitcase_properties)
+                                         sample_under_lip_postures, suitcase_goals,
+                                         suitcase_properties)
 from sdn_drake.systems.kinesthetic import (DemonstrationNoise, KinestheticDemonstrator,
                                            sample_plan)
 from sdn_drake.systems.suitcase_oracle import OracleSwitchController
@@ -186,6 +187,27 @@ def test_demonstrations_start_where_they_are_asked_to():
     assert np.abs(demos.states[0, NUM_ARM:]).max() < 0.05
     assert demos.extras[LID_ANGLE][0] == pytest.approx(0.05, abs=1e-3)
     assert len(demos) == 4 and np.all(demos.episode == 0)
+
+
+def test_a_demonstration_from_under_the_lip_starts_opening_at_once():
+    """A person who places the tool under the lip lifts from there: the hand's first action is
+    the opening's, so the view of the arm at rest under the shut lid is one of the opening."""
+    kin = SceneKinematics()
+    via = suitcase_goals()[0]
+    starts = sample_under_lip_postures(3, seed=5, kinematics=kin)
+    assert starts.shape == (3, NUM_ARM)
+    for q in starts:
+        assert kin.penetrations(q) == []
+        assert 0 < np.abs(q - via).max() < DemonstrationNoise().switch_distance[0]
+    np.testing.assert_array_equal(starts, sample_under_lip_postures(3, seed=5, kinematics=kin))
+    demos = record_demonstrations(1, 3, SPEC, DemonstrationNoise(episode_time=0.2), render=False,
+                                  action_source="command", starts=starts[:1])
+    assert np.all(demos.teacher_mode == 1)
+    opening = SPEC.kp * (suitcase_goals()[1] - starts[0])       # u = kp (goal - q) from rest
+    assert np.dot(demos.actions[0], opening) > 0.9 * np.linalg.norm(demos.actions[0]) * \
+        np.linalg.norm(opening)
+    with pytest.raises(ValueError, match="count must be >= 0"):
+        sample_under_lip_postures(-1, seed=0, kinematics=kin)
 
 
 def test_bad_input_gets_clear_errors():

@@ -133,6 +133,7 @@ class SuitcaseSpec:
     start_retreat_y: float = 0.08                         # m, +- sideways
     start_retreat_z: tuple[float, float] = (0.0, 0.08)    # m, and down
     start_noise: float = 0.05                 # rad (m), joint noise on the start posture
+    under_lip_noise: float = 0.03             # rad (m), joint noise on a rest under the lip
     ik_weights: tuple[float, ...] = (1.0, 1.0, 1.0, 10.0, 1.0, 10.0, 1.0, 10.0)  # rolls stay
     nominal_posture: tuple[float, ...] = (0.26, 0.0, 1.3, 0.0, -1.8, 0.0, 0.0, 0.0)
     opened_angle: float = math.radians(60.0)  # rad, the lid counts as open above this
@@ -399,6 +400,32 @@ def sample_start_postures(count: int, seed: int, spec: SuitcaseSpec = DEFAULT_SU
         out.append(q)
     if len(out) < count:
         raise RuntimeError(f"found only {len(out)} of {count} collision-free start postures")
+    return np.array(out).reshape(count, NUM_ARM)
+
+
+def sample_under_lip_postures(count: int, seed: int, spec: SuitcaseSpec = DEFAULT_SUITCASE,
+                              kinematics: SceneKinematics | None = None) -> np.ndarray:
+    """(count, 8) collision-free arm postures with the tool under the closed lid's lip: the
+    via point plus Gaussian joint noise ``spec.under_lip_noise`` (rad, m), kept when no arm box
+    touches the scene. A person who places the tool under the lip and lifts from there starts
+    a demonstration at one of these."""
+    if count < 0:
+        raise ValueError(f"count must be >= 0, got {count}")
+    kin = kinematics or SceneKinematics(spec)
+    via = suitcase_goals(spec)[0]
+    rng = np.random.default_rng(seed)
+    lower = kin.plant.GetPositionLowerLimits()[:NUM_ARM]
+    upper = kin.plant.GetPositionUpperLimits()[:NUM_ARM]
+    out = []
+    for _ in range(100 * max(count, 1)):
+        if len(out) == count:
+            break
+        q = np.clip(via + rng.normal(0.0, spec.under_lip_noise, NUM_ARM), lower, upper)
+        if not kin.penetrations(q):
+            out.append(q)
+    if len(out) < count:
+        raise RuntimeError(f"found only {len(out)} of {count} collision-free postures under "
+                           f"the lip")
     return np.array(out).reshape(count, NUM_ARM)
 
 

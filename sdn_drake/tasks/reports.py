@@ -352,8 +352,10 @@ def suitcase_report(result, config) -> str:
              f"with K = {k} ("
              + (f"chosen by the `{m['modes_chosen_by']}` criterion" if m['selection'] else 'set')
              + "), "
-             f"{d['recorded_episodes']} kinesthetic demonstrations of "
-             f"which {d['demonstrations_opened']} leave the lid past {opened:.0f}°, "
+             f"{d['recorded_episodes']} kinesthetic demonstrations"
+             + (f" ({d['under_lip_episodes']} of them from rest under the lip)"
+                if d["under_lip_episodes"] else "")
+             + f" of which {d['demonstrations_opened']} leave the lid past {opened:.0f}°, "
              f"{d['episodes'] - d['correction_episodes']} learned from "
              f"(`{config.keep_demonstrations}`)"
              + (f" and {d['correction_episodes']} correction(s)" if m["corrections"] else "")

@@ -33,6 +33,7 @@ from sdn_drake.diagrams.suitcase import (ACTION_SOURCES, DEFAULT_SUITCASE, LID_A
                                          SuitcaseRunner, SuitcaseSpec, build_suitcase_diagram,
                                          lid_angles_per_episode, record_demonstrations,
                                          run_closed_loop, sample_start_postures,
+                                         sample_under_lip_postures,
                                          suitcase_goals)
 from sdn_drake.evaluation import mode_agreement
 from sdn_drake.features import ImageEncoderSpec
@@ -65,6 +66,9 @@ LID_PROBE_DEG = (0.0, 3.0, 6.0, 12.0)
 CLOSED_LOOP_SEED_OFFSET = 1000
 """Closed-loop start postures are drawn with seed ``config.seed + 1000``, the demonstrations'
 with ``config.seed``: different postures."""
+UNDER_LIP_SEED_OFFSET = 3000
+"""The postures of the demonstrations that start under the lip are drawn with seed
+``config.seed + 3000``."""
 CORRECTION_SEED_OFFSET = 2000
 """Round r of the corrections draws its start postures and the hand's plans with seed
 ``config.seed + 2000 + r``: postures neither in the demonstrations nor in the trials."""
@@ -134,7 +138,12 @@ class CorrectionConfig:
 class SuitcasePipelineConfig:
     """Everything the suitcase pipeline does; the same config and seed give the same numbers.
 
-    ``demonstrations``: kinesthetic openings recorded; ``keep_demonstrations``: which of them
+    ``demonstrations``: kinesthetic openings recorded from start postures in front of the case;
+    ``under_lip_demonstrations``: further openings that start at rest with the tool under the
+    lip (:func:`~sdn_drake.diagrams.suitcase.sample_under_lip_postures`), as a person places the
+    tool there and lifts: the view of an arm at rest under the shut lid, where a controller
+    that keeps the via point's mode comes to rest, is then one of the opening (default 0);
+    ``keep_demonstrations``: which of them
     every later stage learns from and imitates, ``"all"`` (default) or ``"opened"``: only those
     whose lid ended above the spec's ``opened_angle`` (as a person discards the openings that
     failed; :func:`kept_demonstrations`); ``action_source``: what a
@@ -165,6 +174,7 @@ class SuitcasePipelineConfig:
     seed: int = 0
     num_seeds: int = 5
     demonstrations: int = 15
+    under_lip_demonstrations: int = 0
     keep_demonstrations: str = "all"
     action_source: str = "motion"
     training_frames: str = "all"
@@ -190,6 +200,9 @@ class SuitcasePipelineConfig:
         for name in ("num_seeds", "demonstrations", "trials"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.under_lip_demonstrations < 0:
+            raise ValueError(f"under_lip_demonstrations must be >= 0, got "
+                             f"{self.under_lip_demonstrations}")
         if self.action_source not in ACTION_SOURCES:
             raise ValueError(f"action_source must be one of {ACTION_SOURCES}, got "
                              f"{self.action_source!r}")
@@ -462,7 +475,11 @@ def record_stage(spec: SuitcaseSpec, config: SuitcasePipelineConfig,
                  progress: bool) -> Demonstrations:
     """The kinesthetic openings, rendered by the head camera, with the law family in the
     metadata."""
-    demos = record_demonstrations(config.demonstrations, config.seed, spec,
+    starts = sample_start_postures(config.demonstrations, config.seed, spec)
+    if config.under_lip_demonstrations:
+        starts = np.vstack([starts, sample_under_lip_postures(
+            config.under_lip_demonstrations, config.seed + UNDER_LIP_SEED_OFFSET, spec)])
+    demos = record_demonstrations(len(starts), config.seed, spec, starts=starts,
                                   noise=DEMONSTRATION_NOISE, action_source=config.action_source,
                                   progress="recording" if progress else None)
     demos.metadata.update({"spec": asdict(spec), "family": config_to_dict(spec.law_family()),
@@ -747,6 +764,7 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
             data={"frames": len(demos), "episodes": demos.num_episodes,
                   "recorded_episodes": recorded.num_episodes,
                   "correction_episodes": sum(r.kept for r in rounds),
+                  "under_lip_episodes": config.under_lip_demonstrations,
                   "training_frames": len(training_demonstrations(demos, config)),
                   "image_size": spec.image_size, "action_source": config.action_source,
                   "demonstrations_opened": int(np.sum(
