@@ -9,7 +9,8 @@ from sdn_drake.demonstrations import Demonstrations
 from sdn_drake.features import StateEncoderSpec
 from sdn_drake.evaluation import best_mode_matching, gain_relative_errors, mode_agreement
 from sdn_drake.laws import PidLawFamily
-from sdn_drake.models.initialisation import applicable_strategy, initial_mode_parameters
+from sdn_drake.models.initialisation import (applicable_strategy, initial_mode_parameters,
+                                            kmeans)
 from sdn_drake.models.training import SdnConfig, TrainingData, predict_modes, train_sdn
 
 GAIN_FAMILY = PidLawFamily(num_joints=1, learned=("kp", "kd", "log_noise"), action_limit=None)
@@ -70,6 +71,30 @@ def test_state_sdn_learns_references_with_fixed_gains():
     np.testing.assert_allclose(np.sort(model.mode_table().numpy()[:, 0]), goals, atol=0.02)
     predicted = predict_modes(model, TrainingData(demos, family, StateEncoderSpec())).numpy()
     assert mode_agreement(predicted, true_mode, 2, 2) > 0.97
+
+
+def test_kmeans_keeps_the_best_of_several_seedings_and_the_training_draws():
+    """Two clusters of goals and a few outliers (a demonstration jammed against the case):
+    one D² seeding can start a centre on the outliers and leave the clusters merged; the best
+    of several seedings separates them at every seed. The first seeding draws from the
+    training's generator as before, and nothing else does."""
+    rng = np.random.default_rng(0)
+    points = torch.as_tensor(np.vstack([rng.normal([0, 0], 0.05, (500, 2)),
+                                        rng.normal([1, 0], 0.05, (500, 2)),
+                                        rng.normal([0.5, 2], 0.05, (30, 2))]))
+
+    def separated(centres):
+        return sorted(np.round(centres[:, 0].numpy()).tolist()) == [0.0, 1.0] and \
+            bool(np.all(np.abs(centres[:, 1].numpy()) < 0.2))
+
+    single = [kmeans(points, 2, torch.Generator().manual_seed(s), seedings=1)
+              for s in range(10)]
+    assert not all(separated(c) for c in single)          # one seeding fails somewhere
+    for s in range(10):
+        generator, alone = torch.Generator().manual_seed(s), torch.Generator().manual_seed(s)
+        assert separated(kmeans(points, 2, generator))
+        kmeans(points, 2, alone, seedings=1)
+        assert torch.equal(generator.get_state(), alone.get_state())
 
 
 def test_initialisation_strategy_must_fit_the_family():

@@ -8,7 +8,7 @@ What a good start is depends on what the family learns, not on what the switch r
   each explaining the most demonstrations the others do not.
 - ``"implied_goals"`` (reference learned, gains fixed and non-zero): with known gains every
   demonstration implies a goal, mu = q - (u - kd v) / kp; k-means++ and Lloyd iterations on
-  those give K goals.
+  those (the best of several seedings) give K goals.
 - ``"random"``: gains ~ N(0, init_gain_std^2), references at demonstrated positions.
 
 Noise, where learned, starts at ``init_noise`` (N·m). ``"auto"`` picks the first strategy that
@@ -127,12 +127,42 @@ def goal_clusters(family: PidLawFamily, goals: torch.Tensor, k: int,
     return result
 
 
-def kmeans(points: torch.Tensor, k: int, generator: torch.Generator, iterations: int = 20):
-    """k-means++ seeding and Lloyd iterations, drawing from ``generator``.
+KMEANS_SEEDINGS = 10
+"""k-means++ seedings tried by :func:`kmeans`."""
+KMEANS_IMPROVEMENT = 1e-3
+"""The share of the first seeding's inertia by which another must be lower to replace it."""
 
-    (Written in torch rather than with ``scipy.cluster.vq`` so that it draws from the
-    training's own generator, which keeps every run reproducible digit for digit.)
+
+def kmeans(points: torch.Tensor, k: int, generator: torch.Generator, iterations: int = 20,
+           seedings: int = KMEANS_SEEDINGS):
+    """K centres: k-means++ seeding and Lloyd iterations, ``seedings`` times, keeping the
+    centres of least inertia (summed squared distance to the nearest centre).
+
+    One seeding can settle in a poor local optimum: D² seeding favours outliers, such as the
+    goals implied by a demonstration jammed against an obstacle, and a centre started there
+    leaves the main clusters merged. The first seeding draws from ``generator`` (so training
+    goes on with the draws it always had); the others from a generator of their own, seeded
+    from ``generator``'s seed. Another seeding replaces the first only where its inertia is
+    lower by more than :data:`KMEANS_IMPROVEMENT` of it: a better optimum, not the same one
+    reached by another path or with the centres in another order.
+    (Written in torch rather than with ``scipy.cluster.vq`` so that every run is reproducible
+    digit for digit from the training's seed.)
     """
+    def inertia(centres):
+        return float(torch.cdist(points, centres).min(-1).values.pow(2).sum())
+
+    best = _lloyd(points, k, generator, iterations)
+    threshold = inertia(best) * (1 - KMEANS_IMPROVEMENT)
+    others = torch.Generator().manual_seed(generator.initial_seed() + 1)
+    for _ in range(seedings - 1):
+        centres = _lloyd(points, k, others, iterations)
+        if inertia(centres) < threshold:
+            best, threshold = centres, inertia(centres) * (1 - KMEANS_IMPROVEMENT)
+    return best
+
+
+def _lloyd(points: torch.Tensor, k: int, generator: torch.Generator, iterations: int):
+    """One k-means++ seeding (drawn from ``generator``) and ``iterations`` Lloyd steps."""
     picks = [int(torch.randint(len(points), (1,), generator=generator))]
     d2 = ((points - points[picks[0]]) ** 2).sum(-1)
     for _ in range(1, k):
