@@ -367,19 +367,11 @@ def suitcase_goals(spec: SuitcaseSpec = DEFAULT_SUITCASE) -> np.ndarray:
     return _goals_cached(spec).copy()
 
 
-def sample_start_postures(count: int, seed: int, spec: SuitcaseSpec = DEFAULT_SUITCASE,
-                          kinematics: SceneKinematics | None = None) -> np.ndarray:
-    """(count, 8) collision-free start postures in front of the closed suitcase.
-
-    Each is the arm posture that pulls the tool back from the via point by a random
-    ``spec.start_retreat`` (m) plus Gaussian joint noise ``spec.start_noise`` (rad, m), kept
-    when no arm box touches the scene and the tool is in front of the lip."""
+def _sample_postures(count: int, seed: int, kin: SceneKinematics, propose, what: str):
+    """(count, 8) postures drawn by ``propose(rng, lower, upper)`` (a posture, or None for a
+    rejected draw) with ``np.random.default_rng(seed)``, at most 100 draws per posture."""
     if count < 0:
         raise ValueError(f"count must be >= 0, got {count}")
-    kin = kinematics or SceneKinematics(spec)
-    via = suitcase_goals(spec)[0]
-    via_tool = kin.tool_position(via)
-    lip_front = kin.lip_position(0.0)[0] - spec.lip_half_depth
     rng = np.random.default_rng(seed)
     lower = kin.plant.GetPositionLowerLimits()[:NUM_ARM]
     upper = kin.plant.GetPositionUpperLimits()[:NUM_ARM]
@@ -387,20 +379,40 @@ def sample_start_postures(count: int, seed: int, spec: SuitcaseSpec = DEFAULT_SU
     for _ in range(100 * max(count, 1)):
         if len(out) == count:
             break
+        q = propose(rng, lower, upper)
+        if q is not None:
+            out.append(q)
+    if len(out) < count:
+        raise RuntimeError(f"found only {len(out)} of {count} collision-free {what}")
+    return np.array(out).reshape(count, NUM_ARM)
+
+
+def sample_start_postures(count: int, seed: int, spec: SuitcaseSpec = DEFAULT_SUITCASE,
+                          kinematics: SceneKinematics | None = None) -> np.ndarray:
+    """(count, 8) collision-free start postures in front of the closed suitcase.
+
+    Each is the arm posture that pulls the tool back from the via point by a random
+    ``spec.start_retreat`` (m) plus Gaussian joint noise ``spec.start_noise`` (rad, m), kept
+    when no arm box touches the scene and the tool is in front of the lip."""
+    kin = kinematics or SceneKinematics(spec)
+    via = suitcase_goals(spec)[0]
+    via_tool = kin.tool_position(via)
+    lip_front = kin.lip_position(0.0)[0] - spec.lip_half_depth
+
+    def propose(rng, lower, upper):
         back = np.array([-rng.uniform(*spec.start_retreat_x), rng.uniform(-1, 1) *
                          spec.start_retreat_y, -rng.uniform(*spec.start_retreat_z)])
         try:
             q = kin.solve_tool_target(via_tool + back, via, spec.via_pitch, starts=1,
                                       min_distance=0.01)
         except RuntimeError:
-            continue
+            return None
         q = np.clip(q + rng.normal(0.0, spec.start_noise, NUM_ARM), lower, upper)
         if kin.penetrations(q) or kin.tool_position(q)[0] > lip_front - 0.01:
-            continue
-        out.append(q)
-    if len(out) < count:
-        raise RuntimeError(f"found only {len(out)} of {count} collision-free start postures")
-    return np.array(out).reshape(count, NUM_ARM)
+            return None
+        return q
+
+    return _sample_postures(count, seed, kin, propose, "start postures")
 
 
 def sample_under_lip_postures(count: int, seed: int, spec: SuitcaseSpec = DEFAULT_SUITCASE,
@@ -409,24 +421,14 @@ def sample_under_lip_postures(count: int, seed: int, spec: SuitcaseSpec = DEFAUL
     via point plus Gaussian joint noise ``spec.under_lip_noise`` (rad, m), kept when no arm box
     touches the scene. A person who places the tool under the lip and lifts from there starts
     a demonstration at one of these."""
-    if count < 0:
-        raise ValueError(f"count must be >= 0, got {count}")
     kin = kinematics or SceneKinematics(spec)
     via = suitcase_goals(spec)[0]
-    rng = np.random.default_rng(seed)
-    lower = kin.plant.GetPositionLowerLimits()[:NUM_ARM]
-    upper = kin.plant.GetPositionUpperLimits()[:NUM_ARM]
-    out = []
-    for _ in range(100 * max(count, 1)):
-        if len(out) == count:
-            break
+
+    def propose(rng, lower, upper):
         q = np.clip(via + rng.normal(0.0, spec.under_lip_noise, NUM_ARM), lower, upper)
-        if not kin.penetrations(q):
-            out.append(q)
-    if len(out) < count:
-        raise RuntimeError(f"found only {len(out)} of {count} collision-free postures under "
-                           f"the lip")
-    return np.array(out).reshape(count, NUM_ARM)
+        return None if kin.penetrations(q) else q
+
+    return _sample_postures(count, seed, kin, propose, "postures under the lip")
 
 
 @dataclass
