@@ -198,6 +198,7 @@ def test_a_demonstration_from_under_the_lip_starts_opening_at_once():
     assert starts.shape == (3, NUM_ARM)
     for q in starts:
         assert kin.penetrations(q) == []
+        # these three lie inside every switch distance (the noise itself is not bounded)
         assert 0 < np.abs(q - via).max() < DemonstrationNoise().switch_distance[0]
     np.testing.assert_array_equal(starts, sample_under_lip_postures(3, seed=5, kinematics=kin))
     demos = record_demonstrations(1, 3, SPEC, DemonstrationNoise(episode_time=0.2), render=False,

@@ -420,7 +420,8 @@ def sample_under_lip_postures(count: int, seed: int, spec: SuitcaseSpec = DEFAUL
     """(count, 8) collision-free arm postures with the tool under the closed lid's lip: the
     via point plus Gaussian joint noise ``spec.under_lip_noise`` (rad, m), kept when no arm box
     touches the scene. A person who places the tool under the lip and lifts from there starts
-    a demonstration at one of these."""
+    a demonstration at one of these. Nothing bounds the noise: a posture farther from the via
+    point than the episode's switch distance is first pulled towards it."""
     kin = kinematics or SceneKinematics(spec)
     via = suitcase_goals(spec)[0]
 

@@ -66,12 +66,12 @@ LID_PROBE_DEG = (0.0, 3.0, 6.0, 12.0)
 CLOSED_LOOP_SEED_OFFSET = 1000
 """Closed-loop start postures are drawn with seed ``config.seed + 1000``, the demonstrations'
 with ``config.seed``: different postures."""
-UNDER_LIP_SEED_OFFSET = 3000
-"""The postures of the demonstrations that start under the lip are drawn with seed
-``config.seed + 3000``."""
 CORRECTION_SEED_OFFSET = 2000
 """Round r of the corrections draws its start postures and the hand's plans with seed
 ``config.seed + 2000 + r``: postures neither in the demonstrations nor in the trials."""
+UNDER_LIP_SEED_OFFSET = 3000
+"""The postures of the demonstrations that start under the lip are drawn with seed
+``config.seed + 3000``."""
 
 
 def suitcase_sdn_config(**overrides) -> SdnConfig:
