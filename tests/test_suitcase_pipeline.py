@@ -16,8 +16,8 @@ from sdn_drake.systems import LawPolicyController, SdnController, controller_for
 from sdn_drake.tasks.execution import ExecutionConfig
 from sdn_drake.tasks import reports
 from sdn_drake.tasks.suitcase import (CorrectionConfig, SuitcasePipelineConfig, chosen_restart,
-                                      kept_demonstrations, match_modes, restart_spread_deg,
-                                      run_suitcase_pipeline)
+                                      kept_demonstrations, match_modes, record_stage,
+                                      restart_spread_deg, run_suitcase_pipeline)
 
 TINY_SEARCH = ModeSelectionConfig(max_modes=2, restarts=1, epochs=1, patience=1,
                                   criterion="closed_loop")
@@ -156,6 +156,14 @@ def test_suitcase_config_rejects_bad_values():
         SuitcasePipelineConfig(trials=0)
     with pytest.raises(ValueError, match="under_lip_demonstrations must be >= 0"):
         SuitcasePipelineConfig(under_lip_demonstrations=-1)
+    with pytest.raises(ValueError, match=r"switch_distance must be \[low, high\]"):
+        SuitcasePipelineConfig(switch_distance=[0.1])
+    with pytest.raises(ValueError, match=r"switch_distance must be \[low, high\]"):
+        SuitcasePipelineConfig(switch_distance=0.1)
+    with pytest.raises(ValueError, match="DemonstrationNoise.switch_distance"):
+        SuitcasePipelineConfig(switch_distance=[0.3, 0.15])
+    with pytest.raises(ConfigError, match="switch_distance"):
+        config_from_yaml(SuitcasePipelineConfig, "switch_distance: [0.2, 0.1]\n", "test")
     for bad in (0, -1, "0", "two", "2.5", 2.5, True, None):
         with pytest.raises(ValueError, match="modes must be 'auto' or a whole number"):
             SuitcasePipelineConfig(modes=bad)
@@ -175,6 +183,17 @@ def test_suitcase_config_rejects_bad_values():
         config_from_yaml(SuitcasePipelineConfig, "corrections: {rounds: -2}\n", "test")
     assert config_from_yaml(SuitcasePipelineConfig, "corrections: {rounds: 3}\n",
                             "test").corrections == CorrectionConfig(rounds=3)
+
+
+def test_the_switch_distance_reaches_the_guiding_hand():
+    # The hand starts opening once every joint is within the switch distance of the via
+    # point: beyond the farthest start posture it opens from the first frame, at the default
+    # it first moves under the lip.
+    far = SuitcasePipelineConfig.quick(demonstrations=1, switch_distance=[5.0, 6.0])
+    assert far.demonstration_noise().switch_distance == (5.0, 6.0)
+    assert record_stage(DEFAULT_SUITCASE, far, False).teacher_mode[0] == 1
+    default = SuitcasePipelineConfig.quick(demonstrations=1)
+    assert record_stage(DEFAULT_SUITCASE, default, False).teacher_mode[0] == 0
 
 
 def test_the_restart_kept_is_the_best_in_closed_loop_else_by_likelihood():

@@ -59,8 +59,6 @@ MODELS = ("sdn", "cnn", "mdn")
 TRAINING_FRAMES = ("holding", "all")
 KEEP_DEMONSTRATIONS = ("all", "opened")
 RESTART_CHOICES = ("closed_loop", "likelihood")
-DEMONSTRATION_NOISE = DemonstrationNoise()
-"""The per-episode variation of the pipeline's kinesthetic demonstrations."""
 LID_PROBE_DEG = (0.0, 3.0, 6.0, 12.0)
 """Lid angles (deg) at which :func:`lid_probe` renders the arm."""
 CLOSED_LOOP_SEED_OFFSET = 1000
@@ -148,6 +146,11 @@ class SuitcasePipelineConfig:
     whose lid ended above the spec's ``opened_angle`` (as a person discards the openings that
     failed; :func:`kept_demonstrations`); ``action_source``: what a
     demonstration's action is (see :func:`~sdn_drake.diagrams.suitcase.record_demonstrations`);
+    ``switch_distance``: (low, high) rad, the range of the guiding hand's random switch
+    distance (:class:`~sdn_drake.systems.kinesthetic.DemonstrationNoise`): it starts
+    lifting once every arm joint is within that distance of the via point; a larger range
+    starts the opening earlier in the approach, where the head camera sees more of the arm
+    (default [0.08, 0.14]);
     ``training_frames``: ``"all"`` (default) trains on every frame; ``"holding"`` only on the
     frames where the arm holds still after it has moved (:func:`holding_frames`, from the states
     alone: every joint slower than ``holding_speed`` rad/s, and some joint more than
@@ -177,6 +180,8 @@ class SuitcasePipelineConfig:
     under_lip_demonstrations: int = 0
     keep_demonstrations: str = "all"
     action_source: str = "motion"
+    switch_distance: list[float] = field(
+        default_factory=lambda: list(DemonstrationNoise().switch_distance))
     training_frames: str = "all"
     modes: str | int = "auto"
     restart_choice: str = "closed_loop"
@@ -203,6 +208,11 @@ class SuitcasePipelineConfig:
         if self.under_lip_demonstrations < 0:
             raise ValueError(f"under_lip_demonstrations must be >= 0, got "
                              f"{self.under_lip_demonstrations}")
+        if (not isinstance(self.switch_distance, (list, tuple))
+                or len(self.switch_distance) != 2):
+            raise ValueError(f"switch_distance must be [low, high] rad, got "
+                             f"{self.switch_distance!r}")
+        self.demonstration_noise()   # checks the range
         if self.action_source not in ACTION_SOURCES:
             raise ValueError(f"action_source must be one of {ACTION_SOURCES}, got "
                              f"{self.action_source!r}")
@@ -235,6 +245,10 @@ class SuitcasePipelineConfig:
             raise ValueError(f"corrections must be a CorrectionConfig, got "
                              f"{type(self.corrections).__name__}")
         self.corrections.validate()
+
+    def demonstration_noise(self) -> DemonstrationNoise:
+        """The guiding hand's per-episode variation, with this config's switch distance."""
+        return DemonstrationNoise(switch_distance=tuple(self.switch_distance))
 
     def at_modes(self, num_modes: int) -> "SuitcasePipelineConfig":
         """This config with the SDN's K and the MDN's components set to ``num_modes`` (what
@@ -480,7 +494,8 @@ def record_stage(spec: SuitcaseSpec, config: SuitcasePipelineConfig,
         starts = np.vstack([starts, sample_under_lip_postures(
             config.under_lip_demonstrations, config.seed + UNDER_LIP_SEED_OFFSET, spec)])
     demos = record_demonstrations(len(starts), config.seed, spec, starts=starts,
-                                  noise=DEMONSTRATION_NOISE, action_source=config.action_source,
+                                  noise=config.demonstration_noise(),
+                                  action_source=config.action_source,
                                   progress="recording" if progress else None)
     demos.metadata.update({"spec": asdict(spec), "family": config_to_dict(spec.law_family()),
                            "package_version": package_version()})
@@ -591,7 +606,7 @@ def corrections_stage(work: Path, demos: Demonstrations, config: SuitcasePipelin
         if len(failed):
             last = [np.flatnonzero(rollout.episode == e)[-1] for e in failed]
             corrections = record_demonstrations(
-                len(failed), seed, spec, noise=DEMONSTRATION_NOISE,
+                len(failed), seed, spec, noise=config.demonstration_noise(),
                 action_source=config.action_source,
                 progress=f"corrections {number}: hand" if progress else None,
                 starts=rollout.states[last, :rollout.num_joints],
@@ -748,6 +763,7 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
         timings["total_s"] = time.perf_counter() - started
         render_fps = len(recorded) / max(recorded.metadata["render_seconds"], 1e-9)
         simulated = len(recorded) * spec.control_period
+        noise = config.demonstration_noise()
         result = SuitcaseResult(
             checkpoint="sdn.npz", num_modes=num_modes,
             modes_chosen_by=selection.criterion if selection is not None else "config",
@@ -774,8 +790,9 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
                   "sim_seconds_per_simulated_second": recorded.metadata["sim_seconds"]
                   / simulated, "time_step_s": spec.time_step,
                   "lid_extra": LID_ANGLE,
-                  "via_noise_deg": float(np.degrees(DEMONSTRATION_NOISE.via_noise)),
-                  "goal_noise_deg": float(np.degrees(DEMONSTRATION_NOISE.goal_noise))},
+                  "via_noise_deg": float(np.degrees(noise.via_noise)),
+                  "goal_noise_deg": float(np.degrees(noise.goal_noise)),
+                  "switch_distance_rad": list(noise.switch_distance)},
             config=config_to_dict(config), timings=timings, provenance=provenance())
         write_json(work / "metrics.json", result.to_dict())
         write_text(work / "report.md", reports.suitcase_report(result, config))
