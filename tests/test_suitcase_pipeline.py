@@ -50,6 +50,7 @@ def test_quick_suitcase_pipeline_writes_its_report(quick_suitcase_run):
     assert np.isfinite(result.sdn_seeds[0].tracking_error) and "restart_choice_s" in \
         on_disk["timings"]
     assert "its closed-loop error on the demonstrations" in (out / "report.md").read_text()
+    assert "within a random 0.08–0.14 rad of the via point" in (out / "report.md").read_text()
     assert result.sdn_seeds[0].trial_successes == on_disk["closed_loop"]["sdn"]["successes"]
     probe = on_disk["lid_probe"]["via_mode_probability"]
     assert len(probe) == 4 and all(0.0 <= p <= 1.0 for p in probe)

@@ -362,7 +362,9 @@ def suitcase_report(result, config) -> str:
              + ", "
              f"{d['frames']} frames of {d['image_size']}×{d['image_size']} RGB, "
              f"{d['training_frames']} of them used for training: `{config.training_frames}`). "
-             f"Demonstration actions: `{d['action_source']}`. The law is u = −kp (q − goal) − kd v with the "
+             f"Demonstration actions: `{d['action_source']}`; the guiding hand starts lifting "
+             f"once every joint is within a random {d['switch_distance_rad'][0]:.2f}–"
+             f"{d['switch_distance_rad'][1]:.2f} rad of the via point. The law is u = −kp (q − goal) − kd v with the "
              "known gains (desired accelerations through Drake's InverseDynamics); each mode's "
              "goal is learned.", ""] + _mode_count_lines(m) + _sdn_modes_lines(m) + [
              "## Identified goals", "",
