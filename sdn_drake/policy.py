@@ -197,26 +197,34 @@ class Policy:
         the regressor's prediction, or the most probable MDN component's."""
         return self.mode_and_law_parameters(observation)[1]
 
-    def mode_and_law_parameters(self, observation, checked: bool = False):
+    def mode_and_law_parameters(self, observation, checked: bool = False, gumbel=None):
         """(:meth:`mode`, :meth:`law_parameters`) of an observation, encoded once.
 
         ``checked=True`` skips the state checks, for a caller that has made sure the state is
         a finite float array (..., 2n) (a controller, whose input port has that size and which
-        checks finiteness itself)."""
+        checks finiteness itself). ``gumbel`` (K,) or (..., K): standard Gumbel noise added to
+        the switch logits before the argmax, which draws the mode (SDN) or component (MDN)
+        from the switch's probabilities instead of taking the most probable one (the
+        Gumbel-max trick); a regressor has no switch and rejects it."""
         if self.target != "law":
             raise ValueError(f"{self.path} predicts actions directly: it has no law parameters")
+        if gumbel is not None and not self.has_switch:
+            raise ValueError(f"{self.path} is a {self.model} checkpoint: it has no switch to "
+                             "draw a mode from")
         out, _ = self._encode(observation, checked)
         if self.model == "sdn":
+            logits = out if gumbel is None else out + gumbel
             if out.ndim == 1:
-                mode = int(out.argmax())
+                mode = int(logits.argmax())
                 return mode, self.mode_table[mode]
-            mode = out.argmax(-1)
+            mode = logits.argmax(-1)
             params = self.mode_table[mode]
         elif self.model == "regressor":
             mode, params = np.zeros(out.shape[:-1], dtype=int), out + self._offset
         else:
             k = self.num_modes
-            mode = out[..., :k].argmax(-1)
+            logits = out[..., :k] if gumbel is None else out[..., :k] + gumbel
+            mode = logits.argmax(-1)
             table = out[..., k:].reshape(out.shape[:-1] + (k, -1)) + self._offset
             params = np.take_along_axis(table, mode[..., None, None], axis=-2)[..., 0, :]
         return (mode if mode.ndim else int(mode)), params

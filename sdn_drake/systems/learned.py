@@ -10,6 +10,8 @@ from sdn_drake.checkpoint import CheckpointError
 from sdn_drake.policy import Policy
 from sdn_drake.systems.sampled_law_controller import SampledLawController
 
+SWITCH_RULES = ("argmax", "sample")
+
 
 def as_policy(checkpoint) -> Policy:
     """A Policy from a checkpoint path, or the Policy itself."""
@@ -65,9 +67,11 @@ class SwitchPerceptron:
         """The switch logits (K,) of one state (2n,); the state is not checked."""
         return self._evaluate(state)[:, 0].copy()
 
-    def mode(self, state: np.ndarray) -> int:
-        """The argmax mode of one state (2n,); the state is not checked."""
-        return int(self._evaluate(state).argmax())
+    def mode(self, state: np.ndarray, gumbel=None) -> int:
+        """The argmax mode of one state (2n,), of the logits plus ``gumbel`` (K,) where given
+        (a mode drawn from the switch's probabilities); the state is not checked."""
+        logits = self._evaluate(state)[:, 0]
+        return int(logits.argmax() if gumbel is None else (logits + gumbel).argmax())
 
 
 def _perceptron_input_order(periodic: np.ndarray) -> list[int]:
@@ -100,18 +104,33 @@ class LawPolicyController(SampledLawController):
 
     Args:
         checkpoint: a path, or a :class:`~sdn_drake.policy.Policy` loaded from one.
+        switch: ``"argmax"`` (default) applies the most probable mode (MDN: component) at
+            every sample; ``"sample"`` draws it from the switch's probabilities, the SDN's
+            own density over modes (Gumbel-max). The draw at sample k (t = k period) is a
+            function of ``(seed, k)`` alone, so a simulation from t = 0 repeats exactly and
+            does not depend on what ran before it.
+        seed: the draws' seed (``switch="sample"``).
     """
 
-    def __init__(self, checkpoint, period: float | None = None):
+    def __init__(self, checkpoint, period: float | None = None, switch: str = "argmax",
+                 seed: int = 0):
         policy = as_policy(checkpoint)
         if policy.target != "law":
             raise CheckpointError(f"{policy.path}: a {policy.model!r} checkpoint that predicts "
                                   "actions has no law parameters; use PolicyController")
+        if switch not in SWITCH_RULES:
+            raise ValueError(f"switch must be one of {SWITCH_RULES}, got {switch!r}")
+        if switch == "sample" and not policy.has_switch:
+            raise ValueError(f"{policy.path}: switch='sample' needs a checkpoint with a switch "
+                             f"(sdn or mdn), got {policy.model!r}")
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ValueError(f"seed must be a whole number >= 0, got {seed!r}")
         table = policy.mode_table if policy.model == "sdn" else np.zeros(
             (policy.num_modes, policy.family.num_learned))
         super().__init__(policy.family, table, policy.family.dt if period is None else period,
                          table_laws=policy.model == "sdn")
         self.policy = policy
+        self.switch, self.seed = switch, int(seed)
         # A state SDN's switch runs in Drake's C++ MLP at every step where it can.
         self._switch = (SwitchPerceptron(policy) if policy.model == "sdn"
                         and policy.observation == "state"
@@ -122,17 +141,27 @@ class LawPolicyController(SampledLawController):
             self.image_input_port = self.DeclareAbstractInputPort(
                 "image", AbstractValue.Make(ImageRgba8U(size, size)))
 
+    def gumbel(self, context) -> np.ndarray | None:
+        """The Gumbel noise (K,) added to the switch logits at this sample (None for
+        ``switch="argmax"``): drawn from ``(seed, k)``, k the sample's index ``t / period``."""
+        if self.switch == "argmax":
+            return None
+        k = int(round(context.get_time() / self.period))
+        uniform = np.random.default_rng((self.seed, k)).random(self.policy.num_modes)
+        return -np.log(-np.log(uniform))
+
     def select_law(self, context, state):
         # A state observation needs no checks: the state port has 2n entries and _update has
         # checked that they are finite.
+        gumbel = self.gumbel(context)
         if self._switch is not None:
-            mode = self._switch.mode(state)
+            mode = self._switch.mode(state, gumbel)
             return mode, self.mode_parameters[mode]
         if self.image_input_port is None:
-            return self.policy.mode_and_law_parameters(state, checked=True)
+            return self.policy.mode_and_law_parameters(state, checked=True, gumbel=gumbel)
         try:
             return self.policy.mode_and_law_parameters(
-                np.asarray(self.image_input_port.Eval(context).data))
+                np.asarray(self.image_input_port.Eval(context).data), gumbel=gumbel)
         except ValueError as err:
             raise ValueError(f"{type(self).__name__} {self.get_name()!r}: input port "
                              f"'image': {err}") from err
@@ -149,12 +178,13 @@ class SdnController(LawPolicyController):
         checkpoint: a path, or a :class:`~sdn_drake.policy.Policy` loaded from one.
     """
 
-    def __init__(self, checkpoint, period: float | None = None):
+    def __init__(self, checkpoint, period: float | None = None, switch: str = "argmax",
+                 seed: int = 0):
         policy = as_policy(checkpoint)
         if policy.model != "sdn":
             raise CheckpointError(f"{policy.path}: SdnController needs an sdn checkpoint, got "
                                   f"{policy.model!r}")
-        super().__init__(policy, period)
+        super().__init__(policy, period, switch, seed)
 
 
 class PolicyController(LeafSystem):
@@ -192,12 +222,19 @@ class PolicyController(LeafSystem):
         discrete_state.set_value(self._mode, [mode])
 
 
-def controller_for(checkpoint, period: float | None = None):
+def controller_for(checkpoint, period: float | None = None, switch: str = "argmax",
+                   seed: int = 0):
     """The Drake controller for any checkpoint: SdnController for an SDN, LawPolicyController
-    for an image baseline that predicts law parameters, else PolicyController."""
+    for an image baseline that predicts law parameters, else PolicyController. ``switch`` and
+    ``seed`` as :class:`LawPolicyController`'s; a checkpoint without a switch (a regressor)
+    applies its one prediction whatever ``switch`` says."""
     policy = as_policy(checkpoint)
+    switch = switch if policy.has_switch else "argmax"
     if policy.model == "sdn":
-        return SdnController(policy, period)
+        return SdnController(policy, period, switch, seed)
     if policy.observation == "image" and policy.target == "law":
-        return LawPolicyController(policy, period)
+        return LawPolicyController(policy, period, switch, seed)
+    if switch != "argmax":
+        raise ValueError(f"{policy.path}: switch={switch!r} needs a checkpoint that predicts "
+                         "law parameters; this one predicts actions")
     return PolicyController(policy, period)

@@ -45,7 +45,7 @@ from sdn_drake.models.switching import TemperatureSchedule
 from sdn_drake.models.training import BaselineConfig, SdnConfig
 from sdn_drake.policy import Policy
 from sdn_drake.systems.kinesthetic import DemonstrationNoise
-from sdn_drake.systems.learned import controller_for
+from sdn_drake.systems.learned import SWITCH_RULES, controller_for
 from sdn_drake.systems.suitcase_oracle import OracleSwitchController
 from sdn_drake.tasks import figures, reports
 from sdn_drake.tasks.common import provenance, train_and_save, train_stage
@@ -168,6 +168,12 @@ class SuitcasePipelineConfig:
     every demonstration's own first posture), ``"likelihood"`` the lowest training NLL. The
     restarts' likelihoods tie (within about 0.01 nats per frame) while some of them
     drive the arm to rest under the lip, so the default scores what the controller is for.
+    ``switch``: how the SDN's switch (and the MDN's mixture weights) picks the mode in closed
+    loop, wherever a model drives the arm (choosing K, choosing the restart, the corrections
+    and the trials): ``"argmax"`` (default) the most probable mode; ``"sample"`` a mode drawn
+    from its probabilities every control period, the model's own density over modes
+    (:class:`~sdn_drake.systems.learned.LawPolicyController`; the draws are seeded by
+    ``seed``).
     ``corrections``: rounds of kinesthetic corrections after the first training
     (:class:`CorrectionConfig`; the CNN and MDN are trained once, on the demonstrations with
     every kept correction). ``trials``: closed-loop runs per model from new start postures,
@@ -185,6 +191,7 @@ class SuitcasePipelineConfig:
     training_frames: str = "all"
     modes: str | int = "auto"
     restart_choice: str = "closed_loop"
+    switch: str = "argmax"
     selection: ModeSelectionConfig = field(default_factory=suitcase_selection_config)
     holding_speed: float = 0.05
     moved_distance: float = 0.05
@@ -219,6 +226,8 @@ class SuitcasePipelineConfig:
         if self.restart_choice not in RESTART_CHOICES:
             raise ValueError(f"restart_choice must be one of {RESTART_CHOICES}, got "
                              f"{self.restart_choice!r}")
+        if self.switch not in SWITCH_RULES:
+            raise ValueError(f"switch must be one of {SWITCH_RULES}, got {self.switch!r}")
         if self.keep_demonstrations not in KEEP_DEMONSTRATIONS:
             raise ValueError(f"keep_demonstrations must be one of {KEEP_DEMONSTRATIONS}, got "
                              f"{self.keep_demonstrations!r}")
@@ -448,27 +457,32 @@ def tracking_error(controller, demos: Demonstrations,
 
 
 def heldout_tracking_error(model, heldout: Demonstrations,
-                           spec: SuitcaseSpec = DEFAULT_SUITCASE) -> float:
+                           spec: SuitcaseSpec = DEFAULT_SUITCASE, switch: str = "argmax",
+                           seed: int = 0) -> float:
     """:func:`tracking_error` of a trained torch model on held-out episodes: the ``rollout``
-    of ``criterion="closed_loop"`` in :func:`~sdn_drake.models.selection.select_num_modes`."""
+    of ``criterion="closed_loop"`` in :func:`~sdn_drake.models.selection.select_num_modes`
+    (``switch``, ``seed``: :func:`~sdn_drake.systems.learned.controller_for`'s)."""
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "model.npz"
         save_model(model, path)
-        controller = controller_for(path)
+        controller = controller_for(path, switch=switch, seed=seed)
     return tracking_error(controller, heldout, spec)
 
 
 # ----------------------------------------------------------------------------- workers
-def _tracking_job(checkpoint: str, data_path: str, spec: SuitcaseSpec) -> float:
+def _tracking_job(checkpoint: str, data_path: str, spec: SuitcaseSpec, switch: str,
+                  seed: int) -> float:
     """:func:`tracking_error` of a checkpoint on the saved demonstrations."""
-    return tracking_error(controller_for(checkpoint), Demonstrations.load(data_path), spec)
+    return tracking_error(controller_for(checkpoint, switch=switch, seed=seed),
+                          Demonstrations.load(data_path), spec)
 
 
 def _trials_job(checkpoint: str, starts: np.ndarray, duration: float,
-                spec: SuitcaseSpec) -> list[float]:
+                spec: SuitcaseSpec, switch: str, seed: int) -> list[float]:
     """Final lid angles (deg) of a checkpoint driving the arm from images for ``duration`` s
     from every start posture (evaluation only)."""
-    recording = run_closed_loop(controller_for(checkpoint), starts, duration, spec, render=True)
+    recording = run_closed_loop(controller_for(checkpoint, switch=switch, seed=seed), starts,
+                                duration, spec, render=True)
     return np.degrees(lid_angles_per_episode(recording, "final")).tolist()
 
 
@@ -519,7 +533,8 @@ def selection_stage(demos: Demonstrations, family: PidLawFamily,
             print(f"K = {count.num_modes}: held-out NLL {count.heldout_nll:.4f}, training "
                   f"{count.train_nll:.4f} nats/sample, {count.used_modes} modes used{closed}",
                   flush=True)
-    rollout = (functools.partial(heldout_tracking_error, spec=spec)
+    rollout = (functools.partial(heldout_tracking_error, spec=spec, switch=config.switch,
+                                 seed=config.seed)
                if config.selection.criterion == "closed_loop" else None)
     return select_num_modes(demos, family, config.encoder, config.sdn, config.selection,
                             config.seed, map_jobs, report, rollout)
@@ -575,8 +590,8 @@ def restarts_stage(work: Path, config: SuitcasePipelineConfig, data_path: Path,
         return histories, None
     t0 = time.perf_counter()
     seeds = [seed for kind, seed in histories if kind == "sdn"]
-    jobs = [(str(work / "checkpoints" / f"sdn_seed{seed}.npz"), str(data_path), spec)
-            for seed in seeds]
+    jobs = [(str(work / "checkpoints" / f"sdn_seed{seed}.npz"), str(data_path), spec,
+             config.switch, config.seed) for seed in seeds]
     errors = list(run_jobs(_tracking_job, jobs, config.execution,
                            "choosing the restart" if progress else None, unit="restart"))
     timings["restart_choice_s"] = (timings.get("restart_choice_s", 0.0)
@@ -596,7 +611,8 @@ def corrections_stage(work: Path, demos: Demonstrations, config: SuitcasePipelin
         seed = config.seed + CORRECTION_SEED_OFFSET + number
         starts = sample_start_postures(config.corrections.postures, seed, spec)
         checkpoint = work / "checkpoints" / f"sdn_seed{chosen_restart(histories, tracking)}.npz"
-        rollout = run_closed_loop(controller_for(checkpoint), starts, config.duration, spec,
+        rollout = run_closed_loop(controller_for(checkpoint, switch=config.switch,
+                                                 seed=config.seed), starts, config.duration, spec,
                                   render=True,
                                   progress=f"corrections {number}: SDN" if progress else None)
         failed = np.flatnonzero(lid_angles_per_episode(rollout, "final") <= spec.opened_angle)
@@ -739,8 +755,10 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
         t0 = time.perf_counter()
         starts = sample_start_postures(config.trials, config.seed + CLOSED_LOOP_SEED_OFFSET,
                                        spec)
-        controllers = {"sdn": controller_for(work / "sdn.npz")}
-        controllers.update({kind: controller_for(work / "checkpoints" / f"{kind}.npz")
+        controllers = {"sdn": controller_for(work / "sdn.npz", switch=config.switch,
+                                             seed=config.seed)}
+        controllers.update({kind: controller_for(work / "checkpoints" / f"{kind}.npz",
+                                                 switch=config.switch, seed=config.seed)
                             for kind in ("cnn", "mdn")})
         controllers["oracle"] = OracleSwitchController(spec, goals)
         loops = closed_loop_stage(controllers, starts, spec, config.duration, progress)
@@ -750,7 +768,7 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
         t0 = time.perf_counter()
         others = [r for r in rows if not r.chosen]
         jobs = [(str(work / "checkpoints" / f"sdn_seed{r.seed}.npz"), starts, config.duration,
-                 spec) for r in others]
+                 spec, config.switch, config.seed) for r in others]
         finals = list(run_jobs(_trials_job, jobs, config.execution,
                                "closed loop, other restarts" if progress else None,
                                unit="restart"))
