@@ -14,8 +14,8 @@ from sdn_drake.models.io import describe, load_model, save_model
 from sdn_drake.models.training import BaselineConfig, SdnConfig, train_baseline, train_sdn
 from sdn_drake.pendulum import GYM_PENDULUM
 from sdn_drake.features import StateEncoderSpec
-from sdn_drake.systems import (FixedLawController, PolicyController, SdnController,
-                               SwitchPerceptron)
+from sdn_drake.systems import (FixedLawController, LawPolicyController, PolicyController,
+                               SdnController, SwitchPerceptron, controller_for)
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +30,9 @@ def small_models(tmp_path_factory):
     sdn, _ = train_sdn(demos, family, config=SdnConfig(epochs=3), seed=0)
     fc, _ = train_baseline("regressor", demos, family, config=BaselineConfig(epochs=3), seed=0)
     mdn, _ = train_baseline("mdn", demos, family, config=BaselineConfig(epochs=3), seed=0)
-    for name, model in (("sdn", sdn), ("fc", fc), ("mdn", mdn)):
+    mdn_law, _ = train_baseline("mdn", demos, family,
+                                config=BaselineConfig(epochs=3, target="law"), seed=0)
+    for name, model in (("sdn", sdn), ("fc", fc), ("mdn", mdn), ("mdn_law", mdn_law)):
         paths[name] = folder / f"{name}.npz"
         save_model(model, paths[name], {"seed": 0})
     return states, {"sdn": sdn, "fc": fc, "mdn": mdn}, paths
@@ -265,3 +267,96 @@ def test_quadratic_switch_stays_in_numpy(tmp_path):
     context = controller.CreateDefaultContext()
     for state in states[:20]:
         assert controller.select_law(context, state)[0] == policy.mode(state)
+
+
+def _switch_probabilities(policy, state):
+    logits = policy.switch_logits(state)
+    p = np.exp(logits - logits.max())
+    return p / p.sum()
+
+
+@pytest.mark.parametrize("kind", ["sdn", "mdn_law"])
+def test_sampled_switch_draws_modes_with_the_switchs_probabilities(small_models, kind):
+    """switch='sample': the mode at sample k is drawn from the switch's probabilities with
+    noise that depends on (seed, k) alone; over many samples each mode's frequency is its
+    probability (within 4 standard errors), the same seed repeats the draws, another seed
+    gives others."""
+    states, _, paths = small_models
+    policy = sdn_drake.load(paths[kind])
+    # a state where the switch is unsure, so that a draw differs from the argmax
+    state = states[np.argmin([_switch_probabilities(policy, x).max() for x in states])]
+    p = _switch_probabilities(policy, state)
+    assert p.max() < 0.9
+    controller = controller_for(paths[kind], switch="sample", seed=3)
+    context = controller.CreateDefaultContext()
+    draws = 4000
+    modes = []
+    for k in range(draws):
+        context.SetTime(k * controller.period)
+        modes.append(controller.select_law(context, state)[0])
+    frequency = np.bincount(modes, minlength=len(p)) / draws
+    np.testing.assert_allclose(frequency, p, atol=4 * np.sqrt(0.25 / draws))
+    again = controller_for(paths[kind], switch="sample", seed=3)
+    other = controller_for(paths[kind], switch="sample", seed=4)
+    first = []
+    for c, out in ((again, first), (other, [])):
+        ctx = c.CreateDefaultContext()
+        for k in range(200):
+            ctx.SetTime(k * c.period)
+            out.append(c.select_law(ctx, state)[0])
+        if c is other:
+            assert out != modes[:200]
+    assert first == modes[:200]
+    argmax = LawPolicyController(paths[kind])
+    assert argmax.select_law(argmax.CreateDefaultContext(), state)[0] == int(p.argmax())
+
+
+def test_sampled_switch_in_drakes_mlp_draws_what_the_policy_draws(small_models):
+    """A state SDN's switch runs in Drake's MLP: with the same Gumbel noise it picks the mode
+    the numpy Policy picks."""
+    states, _, paths = small_models
+    policy = sdn_drake.load(paths["sdn"])
+    switch = SwitchPerceptron(policy)
+    rng = np.random.default_rng(0)
+    for state in states[:100]:
+        gumbel = -np.log(-np.log(rng.random(policy.num_modes)))
+        assert switch.mode(state, gumbel) == policy.mode_and_law_parameters(
+            state, gumbel=gumbel)[0]
+
+
+def test_sampled_closed_loop_repeats_exactly(small_models):
+    """A simulation with switch='sample' from t = 0 gives the same modes and states however
+    often it runs: the draws are not a stream that earlier runs advance."""
+    _, _, paths = small_models
+    def loop():
+        return PendulumClosedLoop(controller_for(paths["sdn"], switch="sample", seed=1))
+    first = loop().rollout([2.5, 0.0], steps=100)
+    reused = loop()
+    reused.rollout([-1.0, 3.0], steps=37)              # another run first
+    second = reused.rollout([2.5, 0.0], steps=100)
+    # the same draws (the states agree to the reused integrator's accuracy, not bit for bit)
+    np.testing.assert_array_equal(first.modes, second.modes)
+    np.testing.assert_array_equal(first.states, loop().rollout([2.5, 0.0], steps=100).states)
+    argmax = PendulumClosedLoop(controller_for(paths["sdn"])).rollout([2.5, 0.0], steps=100)
+    assert not np.array_equal(argmax.modes, first.modes)     # the draws did something
+
+
+def test_bad_switch_settings_are_named(small_models, tmp_path):
+    states, _, paths = small_models
+    with pytest.raises(ValueError, match="switch must be one of"):
+        SdnController(paths["sdn"], switch="mean")
+    with pytest.raises(ValueError, match="seed must be"):
+        SdnController(paths["sdn"], switch="sample", seed=-1)
+    with pytest.raises(ValueError, match="needs a checkpoint that predicts law"):
+        controller_for(paths["mdn"], switch="sample")     # a state MDN predicts actions
+    family = GYM_PENDULUM.law_family()
+    demos = Demonstrations.from_arrays(states, -states[:, 1:], family.dt)
+    regressor, _ = train_baseline("regressor", demos, family,
+                                  config=BaselineConfig(epochs=1, target="law"), seed=0)
+    save_model(regressor, tmp_path / "law_fc.npz")
+    with pytest.raises(ValueError, match="no switch"):
+        LawPolicyController(tmp_path / "law_fc.npz", switch="sample")
+    with pytest.raises(ValueError, match="no switch"):
+        sdn_drake.load(tmp_path / "law_fc.npz").mode_and_law_parameters(
+            states[0], gumbel=np.zeros(1))
+    controller_for(tmp_path / "law_fc.npz", switch="sample")   # nothing to draw: accepted

@@ -1,5 +1,6 @@
 import dataclasses
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,7 +15,7 @@ from sdn_drake.models.selection import ModeSelectionConfig
 from sdn_drake.policy import Policy
 from sdn_drake.systems import LawPolicyController, SdnController, controller_for
 from sdn_drake.tasks.execution import ExecutionConfig
-from sdn_drake.tasks import reports
+from sdn_drake.tasks import reports, suitcase
 from sdn_drake.tasks.suitcase import (CorrectionConfig, SuitcasePipelineConfig, chosen_restart,
                                       kept_demonstrations, match_modes, record_stage,
                                       restart_spread_deg, run_suitcase_pipeline)
@@ -93,6 +94,34 @@ def test_auto_modes_choose_k_before_training_and_report_the_curve(tmp_path):
 
 
 @pytest.mark.slow
+def test_the_switch_rule_reaches_every_closed_loop(tmp_path, monkeypatch):
+    """switch: sample reaches every controller the pipeline builds from a checkpoint: choosing
+    K, choosing the restart, the corrections and the trials (the jobs run in this process
+    here, so that a spy sees them)."""
+    built = []
+
+    def spy(checkpoint, period=None, switch="argmax", seed=0):
+        if not isinstance(checkpoint, Policy):    # (the lid probe renders; it drives nothing)
+            built.append((Path(checkpoint).name, switch, seed))
+        return controller_for(checkpoint, period, switch, seed)
+
+    monkeypatch.setattr(suitcase, "controller_for", spy)
+    monkeypatch.setattr(suitcase, "run_jobs", lambda function, jobs, *_, **__: (
+        function(*job) for job in jobs))
+    config = SuitcasePipelineConfig.quick(
+        seed=2, modes="auto", selection=TINY_SEARCH, trials=1, duration=0.5, switch="sample",
+        corrections=CorrectionConfig(rounds=1, postures=1),
+        execution=ExecutionConfig(workers=1))
+    run_suitcase_pipeline(tmp_path / "run", config, progress=False)
+    names = [name for name, _, _ in built]
+    assert "model.npz" in names                   # the held-out rollouts of the K search
+    assert {"sdn.npz", "cnn.npz", "mdn.npz", "sdn_seed2.npz"} <= set(names)
+    assert names.count("sdn_seed2.npz") >= 2      # the restart choice, the corrections
+    assert all(rule == "sample" and seed == 2 for _, rule, seed in built), built
+    assert "`switch: sample`" in (tmp_path / "run" / "report.md").read_text()
+
+
+@pytest.mark.slow
 def test_corrections_add_the_openings_the_hand_demonstrates_where_the_sdn_fails(tmp_path):
     out = tmp_path / "run"
     config = SuitcasePipelineConfig.quick(corrections=CorrectionConfig(rounds=1, postures=2),
@@ -153,6 +182,10 @@ def test_suitcase_config_rejects_bad_values():
         SuitcasePipelineConfig(action_source="torque")
     with pytest.raises(ValueError, match="restart_choice"):
         SuitcasePipelineConfig(restart_choice="best")
+    with pytest.raises(ValueError, match="switch must be one of"):
+        SuitcasePipelineConfig(switch="mean")
+    with pytest.raises(ConfigError, match="switch"):
+        config_from_yaml(SuitcasePipelineConfig, "switch: soft\n", "test")
     with pytest.raises(ValueError, match="trials must be >= 1"):
         SuitcasePipelineConfig(trials=0)
     with pytest.raises(ValueError, match="under_lip_demonstrations must be >= 0"):

@@ -122,7 +122,7 @@ class LawPolicyController(SampledLawController):
             raise ValueError(f"switch must be one of {SWITCH_RULES}, got {switch!r}")
         if switch == "sample" and not policy.has_switch:
             raise ValueError(f"{policy.path}: switch='sample' needs a checkpoint with a switch "
-                             f"(sdn or mdn), got {policy.model!r}")
+                             f"(sdn or mdn); a {policy.model!r} has no switch")
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ValueError(f"seed must be a whole number >= 0, got {seed!r}")
         table = policy.mode_table if policy.model == "sdn" else np.zeros(
@@ -225,14 +225,15 @@ class PolicyController(LeafSystem):
 def controller_for(checkpoint, period: float | None = None, switch: str = "argmax",
                    seed: int = 0):
     """The Drake controller for any checkpoint: SdnController for an SDN, LawPolicyController
-    for an image baseline that predicts law parameters, else PolicyController. ``switch`` and
+    for an image baseline that predicts law parameters (or any such baseline whose mode is
+    drawn), else PolicyController. ``switch`` and
     ``seed`` as :class:`LawPolicyController`'s; a checkpoint without a switch (a regressor)
     applies its one prediction whatever ``switch`` says."""
     policy = as_policy(checkpoint)
     switch = switch if policy.has_switch else "argmax"
     if policy.model == "sdn":
         return SdnController(policy, period, switch, seed)
-    if policy.observation == "image" and policy.target == "law":
+    if policy.target == "law" and (policy.observation == "image" or switch != "argmax"):
         return LawPolicyController(policy, period, switch, seed)
     if switch != "argmax":
         raise ValueError(f"{policy.path}: switch={switch!r} needs a checkpoint that predicts "
