@@ -95,9 +95,9 @@ def test_auto_modes_choose_k_before_training_and_report_the_curve(tmp_path):
 
 @pytest.mark.slow
 def test_the_switch_rule_reaches_every_closed_loop(tmp_path, monkeypatch):
-    """switch: sample reaches every controller the pipeline builds from a checkpoint: choosing
-    K, choosing the restart, the corrections and the trials (the jobs run in this process
-    here, so that a spy sees them)."""
+    """The switch rule reaches every SDN controller the pipeline builds from a checkpoint:
+    choosing K, choosing the restart, the corrections and the trials; the MDN keeps its most
+    probable component (the jobs run in this process here, so that a spy sees them)."""
     built = []
 
     def spy(checkpoint, period=None, switch="argmax", seed=0):
@@ -117,7 +117,9 @@ def test_the_switch_rule_reaches_every_closed_loop(tmp_path, monkeypatch):
     assert "model.npz" in names                   # the held-out rollouts of the K search
     assert {"sdn.npz", "cnn.npz", "mdn.npz", "sdn_seed2.npz"} <= set(names)
     assert names.count("sdn_seed2.npz") >= 2      # the restart choice, the corrections
-    assert all(rule == "sample" and seed == 2 for _, rule, seed in built), built
+    sdn = [(rule, seed) for name, rule, seed in built if name not in ("cnn.npz", "mdn.npz")]
+    assert set(sdn) == {("sample", 2)}, built     # not controller_for's defaults
+    assert {rule for name, rule, _ in built if name == "mdn.npz"} == {"argmax"}
     assert "`switch: sample`" in (tmp_path / "run" / "report.md").read_text()
 
 
@@ -276,5 +278,5 @@ def test_suitcase_modes_are_chosen_in_closed_loop_by_default_and_set_k_for_the_m
 def test_cli_prints_the_suitcase_config(capsys):
     assert main(["suitcase", "--quick", "--print-config"]) == 0
     text = capsys.readouterr().out
-    assert "demonstrations: 3" in text and "action_source: motion" in text
+    assert "demonstrations: 3" in text and "action_source: command" in text
     assert config_from_yaml(SuitcasePipelineConfig, text, "printed").modes == 2

@@ -406,12 +406,13 @@ def suitcase_report(result, config) -> str:
               f"{opened:.0f}°. The CNN and the MDN predict the goal from the image and drive the "
               "same PD law (`LawPolicyController`); the oracle switches the hand-picked goals "
               "on the arm state (a perfect switch, for reference). "
-              + ("The SDN and the MDN apply their most probable mode (component) at every "
-                 "control period (`switch: argmax`)."
+              + ("The SDN applies its most probable mode at every control period "
+                 "(`switch: argmax`)"
                  if config.switch == "argmax" else
-                 "The SDN and the MDN draw their mode (component) from its probabilities at "
-                 "every control period, here and in every other closed loop of this run "
-                 f"(`switch: sample`, draws seeded by the run's seed {config.seed})."),
+                 "The SDN draws its mode from the switch's probabilities at every control "
+                 "period, here and in every other closed loop of this run (`switch: sample`, "
+                 f"draws seeded by the run's seed {config.seed})")
+              + "; the MDN applies its most probable component.",
               "", "| controller | successes | final lid angle per trial (deg) |", "|---|---|---|"]
     names = {"sdn": "SDN (chosen restart)", "cnn": "CNN (goal regressor)",
              "mdn": f"MDN (K = {k})", "oracle": "oracle switch, hand-picked goals"}

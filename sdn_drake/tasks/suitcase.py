@@ -145,7 +145,10 @@ class SuitcasePipelineConfig:
     every later stage learns from and imitates, ``"all"`` (default) or ``"opened"``: only those
     whose lid ended above the spec's ``opened_angle`` (as a person discards the openings that
     failed; :func:`kept_demonstrations`); ``action_source``: what a
-    demonstration's action is (see :func:`~sdn_drake.diagrams.suitcase.record_demonstrations`);
+    demonstration's action is (see :func:`~sdn_drake.diagrams.suitcase.record_demonstrations`):
+    ``"command"`` (default) the guiding hand's applied acceleration, ``"motion"`` the arm's
+    measured one, which holds the lid's weight on the tool, so that goals fitted to it are
+    several degrees off and, driven through the inverse dynamics, meet that weight again;
     ``switch_distance``: (low, high) rad, the range of the guiding hand's random switch
     distance (:class:`~sdn_drake.systems.kinesthetic.DemonstrationNoise`): it starts
     lifting once every arm joint is within that distance of the via point; a larger range
@@ -168,12 +171,14 @@ class SuitcasePipelineConfig:
     every demonstration's own first posture), ``"likelihood"`` the lowest training NLL. The
     restarts' likelihoods tie (within about 0.01 nats per frame) while some of them
     drive the arm to rest under the lip, so the default scores what the controller is for.
-    ``switch``: how the SDN's switch (and the MDN's mixture weights) picks the mode in closed
-    loop, wherever a model drives the arm (choosing K, choosing the restart, the corrections
-    and the trials): ``"argmax"`` (default) the most probable mode; ``"sample"`` a mode drawn
-    from its probabilities every control period, the model's own density over modes
-    (:class:`~sdn_drake.systems.learned.LawPolicyController`; the draws are seeded by
-    ``seed``).
+    ``switch``: how the SDN's switch picks the mode in closed loop, wherever an SDN drives the
+    arm (choosing K, choosing the restart, the corrections and the trials): ``"sample"``
+    (default) a mode drawn from the switch's probabilities every control period, the SDN's
+    own density over modes (:class:`~sdn_drake.systems.learned.LawPolicyController`; the
+    draws are seeded by ``seed``); ``"argmax"`` the most probable mode. An argmax switch that
+    gives the via mode 0.9 at rest under the shut lid keeps the arm there; a drawn one lifts
+    the lid a little one period in ten, and the lifted lid tips the switch. The MDN baseline
+    applies its most probable component either way.
     ``corrections``: rounds of kinesthetic corrections after the first training
     (:class:`CorrectionConfig`; the CNN and MDN are trained once, on the demonstrations with
     every kept correction). ``trials``: closed-loop runs per model from new start postures,
@@ -185,13 +190,13 @@ class SuitcasePipelineConfig:
     demonstrations: int = 15
     under_lip_demonstrations: int = 0
     keep_demonstrations: str = "all"
-    action_source: str = "motion"
+    action_source: str = "command"
     switch_distance: list[float] = field(
         default_factory=lambda: list(DemonstrationNoise().switch_distance))
     training_frames: str = "all"
     modes: str | int = "auto"
     restart_choice: str = "closed_loop"
-    switch: str = "argmax"
+    switch: str = "sample"
     selection: ModeSelectionConfig = field(default_factory=suitcase_selection_config)
     holding_speed: float = 0.05
     moved_distance: float = 0.05
@@ -757,8 +762,7 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
                                        spec)
         controllers = {"sdn": controller_for(work / "sdn.npz", switch=config.switch,
                                              seed=config.seed)}
-        controllers.update({kind: controller_for(work / "checkpoints" / f"{kind}.npz",
-                                                 switch=config.switch, seed=config.seed)
+        controllers.update({kind: controller_for(work / "checkpoints" / f"{kind}.npz")
                             for kind in ("cnn", "mdn")})
         controllers["oracle"] = OracleSwitchController(spec, goals)
         loops = closed_loop_stage(controllers, starts, spec, config.duration, progress)
