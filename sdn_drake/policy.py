@@ -198,7 +198,8 @@ class Policy:
         return self.mode_and_law_parameters(observation)[1]
 
     def mode_and_law_parameters(self, observation, checked: bool = False, gumbel=None):
-        """(:meth:`mode`, :meth:`law_parameters`) of an observation, encoded once.
+        """(:meth:`mode`, :meth:`law_parameters`) of an observation, encoded once (with
+        ``gumbel``: the drawn mode and its law's parameters).
 
         ``checked=True`` skips the state checks, for a caller that has made sure the state is
         a finite float array (..., 2n) (a controller, whose input port has that size and which
@@ -212,6 +213,16 @@ class Policy:
             raise ValueError(f"{self.path} is a {self.model} checkpoint: it has no switch to "
                              "draw a mode from")
         out, _ = self._encode(observation, checked)
+        if gumbel is not None:
+            gumbel = np.asarray(gumbel, dtype=float)
+            logits_shape = out.shape[:-1] + (self.num_modes,)
+            try:
+                fits = np.broadcast_shapes(gumbel.shape, logits_shape) == logits_shape
+            except ValueError:
+                fits = False
+            if not fits:
+                raise ValueError(f"gumbel must have shape {logits_shape} (or broadcast to it), "
+                                 f"got {gumbel.shape}")
         if self.model == "sdn":
             logits = out if gumbel is None else out + gumbel
             if out.ndim == 1:

@@ -296,6 +296,18 @@ def test_sampled_switch_draws_modes_with_the_switchs_probabilities(small_models,
         modes.append(controller.select_law(context, state)[0])
     frequency = np.bincount(modes, minlength=len(p)) / draws
     np.testing.assert_allclose(frequency, p, atol=4 * np.sqrt(0.25 / draws))
+    # the parameters are the drawn mode's (component's)
+    mode, params = controller.select_law(context, state)
+    expected = policy.mode_and_law_parameters(state, gumbel=controller.gumbel(context))
+    assert mode == expected[0]
+    np.testing.assert_array_equal(params, expected[1])
+    # another stream draws independently: at one sample, across 4000 streams, the same law
+    streams = []
+    for stream in range(draws):
+        controller.set_draw_stream(context, stream)
+        streams.append(controller.select_law(context, state)[0])
+    np.testing.assert_allclose(np.bincount(streams, minlength=len(p)) / draws, p,
+                               atol=4 * np.sqrt(0.25 / draws))
     again = controller_for(paths[kind], switch="sample", seed=3)
     other = controller_for(paths[kind], switch="sample", seed=4)
     first = []
@@ -349,6 +361,16 @@ def test_bad_switch_settings_are_named(small_models, tmp_path):
         SdnController(paths["sdn"], switch="sample", seed=-1)
     with pytest.raises(ValueError, match="needs a checkpoint that predicts law"):
         controller_for(paths["mdn"], switch="sample")     # a state MDN predicts actions
+    with pytest.raises(ValueError, match="switch must be one of"):
+        controller_for(paths["fc"], switch="Sample")
+    controller = SdnController(paths["sdn"], switch="sample")
+    with pytest.raises(ValueError, match="stream must be a whole number"):
+        controller.set_draw_stream(controller.CreateDefaultContext(), -1)
+    policy = sdn_drake.load(paths["sdn"])
+    with pytest.raises(ValueError, match=r"gumbel must have shape \(\d+,\)"):
+        policy.mode_and_law_parameters(states[0], gumbel=np.zeros((2, policy.num_modes)))
+    with pytest.raises(ValueError, match="gumbel must have shape"):
+        policy.mode_and_law_parameters(states[0], gumbel=np.zeros(policy.num_modes + 1))
     family = GYM_PENDULUM.law_family()
     demos = Demonstrations.from_arrays(states, -states[:, 1:], family.dt)
     regressor, _ = train_baseline("regressor", demos, family,

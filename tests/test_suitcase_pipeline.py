@@ -9,14 +9,16 @@ from pydrake.systems.analysis import Simulator
 from sdn_drake.cli import main
 from sdn_drake.config import ConfigError, config_from_yaml
 from sdn_drake.demonstrations import Demonstrations
-from sdn_drake.diagrams.suitcase import DEFAULT_SUITCASE, LID_ANGLE, build_suitcase_diagram
+from sdn_drake.diagrams.suitcase import (DEFAULT_SUITCASE, LID_ANGLE, build_suitcase_diagram,
+                                         run_closed_loop)
 from sdn_drake.models.initialisation import applicable_strategy
 from sdn_drake.models.selection import ModeSelectionConfig
 from sdn_drake.policy import Policy
 from sdn_drake.systems import LawPolicyController, SdnController, controller_for
 from sdn_drake.tasks.execution import ExecutionConfig
 from sdn_drake.tasks import reports, suitcase
-from sdn_drake.tasks.suitcase import (CorrectionConfig, SuitcasePipelineConfig, chosen_restart,
+from sdn_drake.tasks.suitcase import (CLOSED_LOOP_SEED_OFFSET, CORRECTION_SEED_OFFSET,
+                                      CorrectionConfig, SuitcasePipelineConfig, chosen_restart,
                                       kept_demonstrations, match_modes, record_stage,
                                       restart_spread_deg, run_suitcase_pipeline)
 
@@ -109,18 +111,38 @@ def test_the_switch_rule_reaches_every_closed_loop(tmp_path, monkeypatch):
     monkeypatch.setattr(suitcase, "run_jobs", lambda function, jobs, *_, **__: (
         function(*job) for job in jobs))
     config = SuitcasePipelineConfig.quick(
-        seed=2, modes="auto", selection=TINY_SEARCH, trials=1, duration=0.5, switch="sample",
-        corrections=CorrectionConfig(rounds=1, postures=1),
+        seed=2, num_seeds=2, modes="auto", selection=TINY_SEARCH, trials=1, duration=0.5,
+        switch="sample", corrections=CorrectionConfig(rounds=1, postures=1),
         execution=ExecutionConfig(workers=1))
-    run_suitcase_pipeline(tmp_path / "run", config, progress=False)
-    names = [name for name, _, _ in built]
-    assert "model.npz" in names                   # the held-out rollouts of the K search
-    assert {"sdn.npz", "cnn.npz", "mdn.npz", "sdn_seed2.npz"} <= set(names)
-    assert names.count("sdn_seed2.npz") >= 2      # the restart choice, the corrections
-    sdn = [(rule, seed) for name, rule, seed in built if name not in ("cnn.npz", "mdn.npz")]
-    assert set(sdn) == {("sample", 2)}, built     # not controller_for's defaults
+    result = run_suitcase_pipeline(tmp_path / "run", config, progress=False)
+    chosen = [r.seed for r in result.sdn_seeds if r.chosen][0]
+    other = [r.seed for r in result.sdn_seeds if not r.chosen][0]
+    sdn = {(name, seed) for name, rule, seed in built if name not in ("cnn.npz", "mdn.npz")}
+    assert {rule for name, rule, _ in built if name not in ("cnn.npz", "mdn.npz")} == {"sample"}
+    trials, corrections = 2 + CLOSED_LOOP_SEED_OFFSET, 2 + CORRECTION_SEED_OFFSET + 1
+    assert ("model.npz", 2) in sdn                  # the held-out rollouts of the K search
+    assert {(f"sdn_seed{s}.npz", 2) for s in (chosen, other)} <= sdn   # the restart choice
+    assert ("sdn.npz", trials) in sdn and (f"sdn_seed{other}.npz", trials) in sdn   # trials
+    assert any(name.startswith("sdn_seed") and seed == corrections for name, seed in sdn)
+    assert {seed for _, seed in sdn} == {2, trials, corrections}, sdn
     assert {rule for name, rule, _ in built if name == "mdn.npz"} == {"argmax"}
     assert "`switch: sample`" in (tmp_path / "run" / "report.md").read_text()
+
+
+@pytest.mark.slow
+def test_each_closed_loop_episode_draws_on_its_own_stream(quick_suitcase_run):
+    out, _ = quick_suitcase_run
+
+    class Recording(SdnController):
+        streams: list = []
+
+        def gumbel(self, context):
+            self.streams.append(int(context.get_numeric_parameter(0).GetAtIndex(0)))
+            return super().gumbel(context)
+
+    starts = np.tile(DEFAULT_SUITCASE.nominal_posture, (3, 1))
+    run_closed_loop(Recording(out / "sdn.npz", switch="sample"), starts, 0.2)
+    assert sorted(set(Recording.streams)) == [0, 1, 2]
 
 
 @pytest.mark.slow

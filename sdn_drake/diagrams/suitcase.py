@@ -69,6 +69,7 @@ from sdn_drake.diagrams.assets import load_arm, parser_for
 from sdn_drake.diagrams.inspection import (DEFAULT_INSPECTION, JOINT_NAMES, add_camera,
                                            camera_config)
 from sdn_drake.laws import PidLawFamily
+from sdn_drake.systems.learned import LawPolicyController
 from sdn_drake.systems.kinesthetic import (DemonstrationNoise, KinestheticDemonstrator,
                                            sample_plan)
 
@@ -671,12 +672,16 @@ def record_demonstrations(count: int, seed: int = 0, spec: SuitcaseSpec = DEFAUL
 def run_closed_loop(controller, starts, duration: float, spec: SuitcaseSpec = DEFAULT_SUITCASE,
                     render: bool = False, progress: str | None = None) -> Demonstrations:
     """Runs ``controller`` (ports as :func:`build_suitcase_diagram`, plus a ``mode`` output)
-    for ``duration`` s from each start posture in ``starts`` (E, 8), the lid closed."""
+    for ``duration`` s from each start posture in ``starts`` (E, 8), the lid closed. A
+    controller that draws its mode (``LawPolicyController(switch="sample")``) draws on stream
+    e in episode e, so that the episodes' draws are independent."""
     starts = np.atleast_2d(np.asarray(starts, dtype=float))
     runner = SuitcaseRunner(build_suitcase_diagram(controller, spec, render), "mode")
     frames = int(round(duration / spec.control_period))
     episodes = []
     for e in tqdm(range(len(starts)), desc=progress, disable=progress is None, leave=False):
         runner.reset(starts[e])
+        if isinstance(controller, LawPolicyController):
+            controller.set_draw_stream(runner.controller_context, e)
         episodes.append(runner.run(frames, episode=e, record_images=render))
     return concatenate(episodes)

@@ -2,7 +2,7 @@
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import LeafSystem
+from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.systems.primitives import MultilayerPerceptron, PerceptronActivationType
 from pydrake.systems.sensors import ImageRgba8U
 
@@ -11,6 +11,14 @@ from sdn_drake.policy import Policy
 from sdn_drake.systems.sampled_law_controller import SampledLawController
 
 SWITCH_RULES = ("argmax", "sample")
+
+
+def check_switch(switch: str, seed: int):
+    """ValueError unless ``switch`` is one of SWITCH_RULES and ``seed`` a whole number >= 0."""
+    if switch not in SWITCH_RULES:
+        raise ValueError(f"switch must be one of {SWITCH_RULES}, got {switch!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a whole number >= 0, got {seed!r}")
 
 
 def as_policy(checkpoint) -> Policy:
@@ -98,7 +106,7 @@ class LawPolicyController(SampledLawController):
 
     Ports: ``state`` in ([q, v], Drake order); for image checkpoints also ``image`` in (an
     ImageRgba8U, e.g. an RgbdSensor's colour image); ``action``, ``mode`` (SDN: the active
-    mode; MDN: the most probable component; regressor: 0) and ``parameters`` out, sampled at
+    mode; MDN: the component applied; regressor: 0) and ``parameters`` out, sampled at
     ``period`` seconds (default: the law family's ``dt``). A non-finite state or a wrong image
     stops the simulation with an error naming the port.
 
@@ -107,8 +115,10 @@ class LawPolicyController(SampledLawController):
         switch: ``"argmax"`` (default) applies the most probable mode (MDN: component) at
             every sample; ``"sample"`` draws it from the switch's probabilities, the SDN's
             own density over modes (Gumbel-max). The draw at sample k (t = k period) is a
-            function of ``(seed, k)`` alone, so a simulation from t = 0 repeats exactly and
-            does not depend on what ran before it.
+            function of ``(seed, stream, k)`` alone, ``stream`` being a numeric parameter of
+            the context (default 0; :meth:`set_draw_stream`), so a simulation from t = 0
+            repeats exactly and does not depend on what ran before it, and episodes given
+            different streams draw independently.
         seed: the draws' seed (``switch="sample"``).
     """
 
@@ -118,19 +128,17 @@ class LawPolicyController(SampledLawController):
         if policy.target != "law":
             raise CheckpointError(f"{policy.path}: a {policy.model!r} checkpoint that predicts "
                                   "actions has no law parameters; use PolicyController")
-        if switch not in SWITCH_RULES:
-            raise ValueError(f"switch must be one of {SWITCH_RULES}, got {switch!r}")
+        check_switch(switch, seed)
         if switch == "sample" and not policy.has_switch:
             raise ValueError(f"{policy.path}: switch='sample' needs a checkpoint with a switch "
                              f"(sdn or mdn); a {policy.model!r} has no switch")
-        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-            raise ValueError(f"seed must be a whole number >= 0, got {seed!r}")
         table = policy.mode_table if policy.model == "sdn" else np.zeros(
             (policy.num_modes, policy.family.num_learned))
         super().__init__(policy.family, table, policy.family.dt if period is None else period,
                          table_laws=policy.model == "sdn")
         self.policy = policy
         self.switch, self.seed = switch, int(seed)
+        self._draw_stream = self.DeclareNumericParameter(BasicVector([0.0]))
         # A state SDN's switch runs in Drake's C++ MLP at every step where it can.
         self._switch = (SwitchPerceptron(policy) if policy.model == "sdn"
                         and policy.observation == "state"
@@ -141,14 +149,23 @@ class LawPolicyController(SampledLawController):
             self.image_input_port = self.DeclareAbstractInputPort(
                 "image", AbstractValue.Make(ImageRgba8U(size, size)))
 
+    def set_draw_stream(self, context, stream: int):
+        """Sets the stream of the mode draws in ``context`` (this system's context): a whole
+        number >= 0, e.g. the episode's index, so that episodes draw independently."""
+        if isinstance(stream, bool) or not isinstance(stream, (int, np.integer)) \
+                or not 0 <= stream < 2 ** 52:
+            raise ValueError(f"stream must be a whole number in [0, 2**52), got {stream!r}")
+        context.get_mutable_numeric_parameter(self._draw_stream).SetAtIndex(0, float(stream))
+
     def gumbel(self, context) -> np.ndarray | None:
-        """The Gumbel noise (K,) added to the switch logits at this sample (None for
-        ``switch="argmax"``): drawn from ``(seed, k)``, k the sample's index ``t / period``."""
+        """The standard Gumbel noise (K,) added to the switch logits at this sample (None for
+        ``switch="argmax"``): drawn from ``(seed, stream, k)``, k the sample's index
+        ``t / period``."""
         if self.switch == "argmax":
             return None
         k = int(round(context.get_time() / self.period))
-        uniform = np.random.default_rng((self.seed, k)).random(self.policy.num_modes)
-        return -np.log(-np.log(uniform))
+        stream = int(context.get_numeric_parameter(self._draw_stream).GetAtIndex(0))
+        return np.random.default_rng((self.seed, stream, k)).gumbel(size=self.policy.num_modes)
 
     def select_law(self, context, state):
         # A state observation needs no checks: the state port has 2n entries and _update has
@@ -176,6 +193,8 @@ class SdnController(LawPolicyController):
 
     Args:
         checkpoint: a path, or a :class:`~sdn_drake.policy.Policy` loaded from one.
+        switch, seed: the most probable mode (``"argmax"``, default) or one drawn from the
+            switch's probabilities (``"sample"``), as :class:`LawPolicyController`.
     """
 
     def __init__(self, checkpoint, period: float | None = None, switch: str = "argmax",
@@ -229,6 +248,7 @@ def controller_for(checkpoint, period: float | None = None, switch: str = "argma
     drawn), else PolicyController. ``switch`` and
     ``seed`` as :class:`LawPolicyController`'s; a checkpoint without a switch (a regressor)
     applies its one prediction whatever ``switch`` says."""
+    check_switch(switch, seed)
     policy = as_policy(checkpoint)
     switch = switch if policy.has_switch else "argmax"
     if policy.model == "sdn":

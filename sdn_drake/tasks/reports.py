@@ -410,8 +410,8 @@ def suitcase_report(result, config) -> str:
                  "(`switch: argmax`)"
                  if config.switch == "argmax" else
                  "The SDN draws its mode from the switch's probabilities at every control "
-                 "period, here and in every other closed loop of this run (`switch: sample`, "
-                 f"draws seeded by the run's seed {config.seed})")
+                 "period, here and in every other closed loop of this run (`switch: sample`; "
+                 "seeded, each trial on its own stream of draws)")
               + "; the MDN applies its most probable component.",
               "", "| controller | successes | final lid angle per trial (deg) |", "|---|---|---|"]
     names = {"sdn": "SDN (chosen restart)", "cnn": "CNN (goal regressor)",

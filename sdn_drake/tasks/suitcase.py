@@ -175,7 +175,9 @@ class SuitcasePipelineConfig:
     arm (choosing K, choosing the restart, the corrections and the trials): ``"sample"``
     (default) a mode drawn from the switch's probabilities every control period, the SDN's
     own density over modes (:class:`~sdn_drake.systems.learned.LawPolicyController`; the
-    draws are seeded by ``seed``); ``"argmax"`` the most probable mode. An argmax switch that
+    draws are seeded by the stage's seed: ``seed`` for choosing K and the restart, the trial
+    postures' and the correction rounds' seeds there, and each episode draws on its own
+    stream); ``"argmax"`` the most probable mode. An argmax switch that
     gives the via mode 0.9 at rest under the shut lid keeps the arm there; a drawn one lifts
     the lid a little one period in ten, and the lifted lid tips the switch. The MDN baseline
     applies its most probable component either way.
@@ -616,8 +618,8 @@ def corrections_stage(work: Path, demos: Demonstrations, config: SuitcasePipelin
         seed = config.seed + CORRECTION_SEED_OFFSET + number
         starts = sample_start_postures(config.corrections.postures, seed, spec)
         checkpoint = work / "checkpoints" / f"sdn_seed{chosen_restart(histories, tracking)}.npz"
-        rollout = run_closed_loop(controller_for(checkpoint, switch=config.switch,
-                                                 seed=config.seed), starts, config.duration, spec,
+        rollout = run_closed_loop(controller_for(checkpoint, switch=config.switch, seed=seed),
+                                  starts, config.duration, spec,
                                   render=True,
                                   progress=f"corrections {number}: SDN" if progress else None)
         failed = np.flatnonzero(lid_angles_per_episode(rollout, "final") <= spec.opened_angle)
@@ -760,8 +762,9 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
         t0 = time.perf_counter()
         starts = sample_start_postures(config.trials, config.seed + CLOSED_LOOP_SEED_OFFSET,
                                        spec)
+        trial_seed = config.seed + CLOSED_LOOP_SEED_OFFSET      # the postures' seed
         controllers = {"sdn": controller_for(work / "sdn.npz", switch=config.switch,
-                                             seed=config.seed)}
+                                             seed=trial_seed)}
         controllers.update({kind: controller_for(work / "checkpoints" / f"{kind}.npz")
                             for kind in ("cnn", "mdn")})
         controllers["oracle"] = OracleSwitchController(spec, goals)
@@ -772,7 +775,7 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
         t0 = time.perf_counter()
         others = [r for r in rows if not r.chosen]
         jobs = [(str(work / "checkpoints" / f"sdn_seed{r.seed}.npz"), starts, config.duration,
-                 spec, config.switch, config.seed) for r in others]
+                 spec, config.switch, trial_seed) for r in others]
         finals = list(run_jobs(_trials_job, jobs, config.execution,
                                "closed loop, other restarts" if progress else None,
                                unit="restart"))
