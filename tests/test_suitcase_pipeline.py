@@ -141,7 +141,7 @@ def test_each_closed_loop_episode_draws_on_its_own_stream(quick_suitcase_run):
             return super().gumbel(context)
 
     starts = np.tile(DEFAULT_SUITCASE.nominal_posture, (3, 1))
-    run_closed_loop(Recording(out / "sdn.npz", switch="sample"), starts, 0.2)
+    run_closed_loop(Recording(out / "sdn.npz", switch="sample"), starts, 0.2, render=True)
     assert sorted(set(Recording.streams)) == [0, 1, 2]
 
 
