@@ -15,9 +15,10 @@ emits the desired acceleration
 
 about the current equilibrium e, held until the next sample, and the demonstration phase (0:
 moving under the lip, 1: opening; evaluation only). The hand's stiffness varies per episode
-around the law's, the lid's weight on the tool is unknown to the computed torque, and the
-recorded action is the arm's measured acceleration, so the record is close to, not exactly, a
-switching PD law. Units: rad, rad/s, rad/s^2 (m, m/s, m/s^2 for the torso), s; stiffness 1/s^2,
+around the law's and the lid's weight on the tool is unknown to the computed torque, so the
+record is close to, not exactly, a switching PD law, whether a row's action is the hand's u
+(``action_source="command"``, what the suitcase pipeline learns from) or the arm's measured
+acceleration (``"motion"``, the recorder's default, which also holds the lid's weight). Units: rad, rad/s, rad/s^2 (m, m/s, m/s^2 for the torso), s; stiffness 1/s^2,
 damping 1/s.
 """
 
