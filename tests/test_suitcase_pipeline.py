@@ -137,7 +137,7 @@ def test_each_closed_loop_episode_draws_on_its_own_stream(quick_suitcase_run):
         streams: list = []
 
         def gumbel(self, context):
-            self.streams.append(int(context.get_numeric_parameter(0).GetAtIndex(0)))
+            self.streams.append(int(context.get_numeric_parameter(self._draw_stream)[0]))
             return super().gumbel(context)
 
     starts = np.tile(DEFAULT_SUITCASE.nominal_posture, (3, 1))

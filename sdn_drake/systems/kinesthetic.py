@@ -18,8 +18,8 @@ moving under the lip, 1: opening; evaluation only). The hand's stiffness varies 
 around the law's and the lid's weight on the tool is unknown to the computed torque, so the
 record is close to, not exactly, a switching PD law, whether a row's action is the hand's u
 (``action_source="command"``, what the suitcase pipeline learns from) or the arm's measured
-acceleration (``"motion"``, the recorder's default, which also holds the lid's weight). Units: rad, rad/s, rad/s^2 (m, m/s, m/s^2 for the torso), s; stiffness 1/s^2,
-damping 1/s.
+acceleration (``"motion"``, the recorder's default, which also holds the lid's weight).
+Units: rad, rad/s, rad/s^2 (m, m/s, m/s^2 for the torso), s; stiffness 1/s^2, damping 1/s.
 """
 
 from __future__ import annotations

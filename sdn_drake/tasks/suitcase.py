@@ -177,10 +177,10 @@ class SuitcasePipelineConfig:
     own density over modes (:class:`~sdn_drake.systems.learned.LawPolicyController`; the
     draws are seeded by the stage's seed: ``seed`` for choosing K and the restart, the trial
     postures' and the correction rounds' seeds there, and each episode draws on its own
-    stream); ``"argmax"`` the most probable mode. An argmax switch that
-    gives the via mode 0.9 at rest under the shut lid keeps the arm there; a drawn one lifts
-    the lid a little one period in ten, and the lifted lid tips the switch. The MDN baseline
-    applies its most probable component either way.
+    stream); ``"argmax"`` the most probable mode. An argmax switch that gives the via mode
+    0.8-0.9 at rest under the shut lid keeps the arm there; a drawn one applies the opening
+    law in the other 10-20 % of the periods, the lid lifts, and the lifted lid tips the
+    switch. The MDN baseline applies its most probable component either way.
     ``corrections``: rounds of kinesthetic corrections after the first training
     (:class:`CorrectionConfig`; the CNN and MDN are trained once, on the demonstrations with
     every kept correction). ``trials``: closed-loop runs per model from new start postures,
