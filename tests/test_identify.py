@@ -17,7 +17,8 @@ from sdn_drake.features import StateEncoderSpec
 from sdn_drake.laws import PidLawFamily
 from sdn_drake.models.io import save_model
 from sdn_drake.models.selection import (ModeCount, ModeSelectionConfig, choose_num_modes,
-                                        drop_unused_modes, select_num_modes, split_episodes)
+                                        drop_unused_modes, mean_and_standard_error,
+                                        select_num_modes, split_episodes)
 from sdn_drake.models.training import SdnConfig, TrainingData, train_sdn
 from sdn_drake.systems import SdnController
 from sdn_drake.tasks.execution import ExecutionConfig
@@ -36,14 +37,27 @@ def test_criteria_pick_the_smallest_k_that_is_within_tolerance_or_least_bic():
     assert choose_num_modes(curve, "bic", 0.02) == 3
 
 
-def test_closed_loop_criterion_takes_the_smallest_k_within_a_fraction_of_the_best_error():
+def test_closed_loop_criterion_takes_the_smallest_k_within_standard_errors_of_the_best():
     curve = [_count(1, 5.0), _count(2, 1.0), _count(3, 0.9), _count(4, 0.8)]
     for count, error in zip(curve, [1.0, 0.5, 0.48, 0.6]):
-        count.closed_loop_error = error
-    assert choose_num_modes(curve, "closed_loop", 0.1) == 2     # 0.5 <= 1.1 * 0.48
+        count.closed_loop_error, count.closed_loop_standard_error = error, 0.03
+    assert choose_num_modes(curve, "closed_loop", 1.0) == 2     # 0.5 <= 0.48 + 0.03
+    assert choose_num_modes(curve, "closed_loop", 0.5) == 3     # 0.5 > 0.48 + 0.015
     assert choose_num_modes(curve, "closed_loop", 0.0) == 3
-    with pytest.raises(ValueError, match="closed_loop_tolerance"):
-        ModeSelectionConfig(closed_loop_tolerance=-0.1)
+    curve[2].closed_loop_standard_error = 0.01                  # only the best K's counts
+    assert choose_num_modes(curve, "closed_loop", 1.0) == 3
+    with pytest.raises(ValueError, match="closed_loop_standard_errors"):
+        ModeSelectionConfig(closed_loop_standard_errors=-0.1)
+
+
+def test_closed_loop_scores_are_the_mean_and_standard_error_over_episodes():
+    mean, error = mean_and_standard_error([0.1, 0.2, 0.3, 0.4])
+    assert mean == pytest.approx(0.25)
+    assert error == pytest.approx(np.std([0.1, 0.2, 0.3, 0.4], ddof=1) / 2)
+    assert mean_and_standard_error(0.7) == (0.7, 0.0)           # one episode: no scatter
+    for bad in ([], [0.1, float("nan")], [[0.1, 0.2]]):
+        with pytest.raises(ValueError, match="one finite error per held-out episode"):
+            mean_and_standard_error(bad)
 
 
 def test_identify_refuses_the_closed_loop_criterion_it_cannot_run():
@@ -52,9 +66,11 @@ def test_identify_refuses_the_closed_loop_criterion_it_cannot_run():
 
 
 def _rollout_error_least_at_two_modes(model, heldout):
-    """A stand-in for a closed loop (picklable): its error is least at K = 2."""
-    assert len(heldout) > 0
-    return 1.0 + abs(model.num_modes - 2)
+    """A stand-in for a closed loop (picklable): per-episode errors whose mean is least at
+    K = 2, with a standard error of 0.1."""
+    episodes = len(np.unique(heldout.episode))
+    assert episodes == 2
+    return 1.0 + abs(model.num_modes - 2) + np.array([-0.1, 0.1])
 
 
 def test_closed_loop_selection_scores_every_k_by_its_rollout_and_needs_one():
@@ -69,7 +85,8 @@ def test_closed_loop_selection_scores_every_k_by_its_rollout_and_needs_one():
                               rollout=_rollout_error_least_at_two_modes)
     assert result.chosen == 2 and result.criterion == "closed_loop"
     assert [c.num_modes for c in result.curve] == [1, 2, 3]      # stops one K past the best
-    assert [c.closed_loop_error for c in result.curve] == [2.0, 1.0, 2.0]
+    assert [c.closed_loop_error for c in result.curve] == pytest.approx([2.0, 1.0, 2.0])
+    assert [c.closed_loop_standard_error for c in result.curve] == pytest.approx([0.1] * 3)
     assert all(c.restart_closed_loop_error == [c.closed_loop_error] * 2 for c in result.curve)
 
 

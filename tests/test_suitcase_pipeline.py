@@ -79,6 +79,7 @@ def test_auto_modes_choose_k_before_training_and_report_the_curve(tmp_path):
     assert all(np.isfinite(c["heldout_nll"]) for c in selection["curve"])
     assert all(np.isfinite(c["closed_loop_error"]) and len(c["restart_closed_loop_error"]) == 1
                for c in selection["curve"])
+    assert all(c["closed_loop_standard_error"] == 0.0 for c in selection["curve"])  # 1 episode
     k = selection["chosen"]
     assert metrics["num_modes"] == k == result.num_modes
     assert metrics["modes_chosen_by"] == "closed_loop" and "selection_s" in metrics["timings"]
@@ -87,6 +88,7 @@ def test_auto_modes_choose_k_before_training_and_report_the_curve(tmp_path):
     assert metrics["config"]["modes"] == "auto"
     report = (out / "report.md").read_text()
     assert "chosen by the `closed_loop` criterion" in report and "mode_count.png" in report
+    assert "within 1 standard error(s) of the best K's" in report
     assert (out / "mode_count.png").is_file()
     assert set(metrics["closed_loop"]) == {"sdn", "cnn", "mdn", "oracle"}
     # a K other than the demonstrator's two phases is said so in the report

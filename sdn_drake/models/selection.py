@@ -10,12 +10,16 @@ differently). The chosen K is
   within ``tolerance`` of the best K's: a mode must earn its keep on unseen episodes;
 - ``criterion="bic"``: the K of least BIC = 2 N NLL_train + p log N (p: the SDN's parameters);
 - ``criterion="closed_loop"``: the smallest K whose closed-loop error on the held-out episodes is
-  within ``closed_loop_tolerance`` (a fraction) of the best K's. The error comes from a
+  within ``closed_loop_standard_errors`` standard errors of the best K's (the one-standard-error
+  rule of Hastie, Tibshirani and Friedman, *The Elements of Statistical Learning*, 7.10: the
+  standard error is that of the best K's mean error over the held-out episodes, so a larger K
+  must beat a smaller one by more than the episodes' scatter). The errors come from a
   ``rollout(model, heldout)`` callable that the caller supplies, since only it can run the model
-  on its plant: the suitcase pipeline drives the arm from each held-out episode's first posture,
-  from rendered images, and measures how far the arm strays from the demonstration
-  (:func:`sdn_drake.tasks.suitcase.heldout_tracking_error`). A mode must then earn its keep in
-  closed loop, where a behaviour-cloned controller is used, not only frame by frame.
+  on its plant; it returns one error per held-out episode. The suitcase pipeline drives the arm
+  from each held-out episode's first posture, from rendered images, and measures how far the
+  arm strays from the demonstration (:func:`sdn_drake.tasks.suitcase.heldout_tracking_error`).
+  A mode must then earn its keep in closed loop, where a behaviour-cloned controller is used,
+  not only frame by frame.
 
 The search stops once K is ``patience`` past the K the criterion picks so far. After the
 final fit, modes that no demonstration uses (argmax share below ``min_usage``) are dropped by
@@ -51,8 +55,9 @@ class ModeSelectionConfig:
         holdout_fraction: share of the episodes held out to score each K (at least one).
         criterion: "heldout", "bic" or "closed_loop".
         tolerance: nats per sample by which a larger K must beat a smaller one (held-out).
-        closed_loop_tolerance: the fraction of the best K's closed-loop error by which a
-            smaller K may fall short and still be chosen (closed_loop).
+        closed_loop_standard_errors: how many standard errors (of the best K's mean
+            closed-loop error over the held-out episodes) a smaller K may fall short by and
+            still be chosen (closed_loop; 1: the one-standard-error rule, 0: the least error).
         patience: further K tried after the best one before the search stops.
         min_usage: a mode assigned (argmax) fewer than this share of the demonstrations is
             unused and dropped.
@@ -64,7 +69,7 @@ class ModeSelectionConfig:
     holdout_fraction: float = 0.25
     criterion: str = "heldout"
     tolerance: float = 0.02
-    closed_loop_tolerance: float = 0.1
+    closed_loop_standard_errors: float = 1.0
     patience: int = 2
     min_usage: float = 0.005
 
@@ -83,9 +88,9 @@ class ModeSelectionConfig:
         if self.criterion not in CRITERIA:
             raise ValueError(f"ModeSelectionConfig.criterion must be one of {CRITERIA}, got "
                              f"{self.criterion!r}")
-        if not self.closed_loop_tolerance >= 0:
-            raise ValueError(f"ModeSelectionConfig.closed_loop_tolerance must be >= 0, got "
-                             f"{self.closed_loop_tolerance}")
+        if not self.closed_loop_standard_errors >= 0:
+            raise ValueError(f"ModeSelectionConfig.closed_loop_standard_errors must be >= 0, "
+                             f"got {self.closed_loop_standard_errors}")
         if not (self.tolerance >= 0 and 0 <= self.min_usage < 1):
             raise ValueError("ModeSelectionConfig.tolerance must be >= 0 and min_usage in "
                              "[0, 1)")
@@ -104,7 +109,8 @@ class ModeCount:
     restart_train_nll: list[float] = field(default_factory=list)
     restart_heldout_nll: list[float] = field(default_factory=list)
     seconds: float = 0.0
-    closed_loop_error: float | None = None      # the rollout's error, best restart (closed_loop)
+    closed_loop_error: float | None = None      # mean rollout error, best restart (closed_loop)
+    closed_loop_standard_error: float | None = None     # of that mean, over held-out episodes
     restart_closed_loop_error: list[float] = field(default_factory=list)
 
 
@@ -157,29 +163,43 @@ def fit_and_score(train: Demonstrations, heldout: Demonstrations, everything: De
                   family: PidLawFamily, encoder, config: SdnConfig, seed: int,
                   min_usage: float, rollout: Callable | None = None) -> dict:
     """One search fit (a worker job): trains on ``train``, scores on ``heldout`` (and, given
-    ``rollout``, in closed loop: ``rollout(model, heldout)``); returns plain numbers (no
-    model)."""
+    ``rollout``, in closed loop: the mean and standard error of ``rollout(model, heldout)``'s
+    per-episode errors); returns plain numbers (no model)."""
     t0 = time.perf_counter()
     model, history = train_sdn(train, family, encoder, config, seed)
     heldout_nll = mean_negative_log_likelihood(model, TrainingData(heldout, family, encoder))
     shares = usage(model, TrainingData(everything, family, encoder))
     bic = 2 * len(train) * history["final_nll"] + num_parameters(model) * math.log(len(train))
-    closed_loop_error = None if rollout is None else float(rollout(model, heldout))
+    error = standard_error = None
+    if rollout is not None:
+        error, standard_error = mean_and_standard_error(rollout(model, heldout))
     return {"num_modes": config.num_modes, "seed": seed, "train_nll": history["final_nll"],
             "heldout_nll": heldout_nll, "bic_per_sample": bic / len(train),
-            "used_modes": int(np.sum(shares >= min_usage)),
-            "closed_loop_error": closed_loop_error, "seconds": time.perf_counter() - t0}
+            "used_modes": int(np.sum(shares >= min_usage)), "closed_loop_error": error,
+            "closed_loop_standard_error": standard_error, "seconds": time.perf_counter() - t0}
+
+
+def mean_and_standard_error(errors) -> tuple[float, float]:
+    """The mean of a rollout's per-episode errors and its standard error (sample standard
+    deviation / sqrt(n); 0 for a single episode)."""
+    errors = np.atleast_1d(np.asarray(errors, dtype=float))
+    if errors.ndim != 1 or len(errors) == 0 or not np.all(np.isfinite(errors)):
+        raise ValueError(f"a closed-loop rollout must return one finite error per held-out "
+                         f"episode, got {errors!r}")
+    spread = float(np.std(errors, ddof=1)) if len(errors) > 1 else 0.0
+    return float(errors.mean()), spread / math.sqrt(len(errors))
 
 
 def choose_num_modes(curve: list[ModeCount], criterion: str, tolerance: float) -> int:
     """The K the criterion picks from a curve (see the module docstring); ``tolerance`` is the
-    criterion's: nats per sample (heldout), a fraction of the best error (closed_loop)."""
+    criterion's: nats per sample (heldout), standard errors of the best K's mean error
+    (closed_loop)."""
     if criterion == "bic":
         return min(curve, key=lambda c: c.bic_per_sample).num_modes
     if criterion == "closed_loop":
-        best = min(c.closed_loop_error for c in curve)
-        return min(c.num_modes for c in curve
-                   if c.closed_loop_error <= best * (1 + tolerance))
+        best = min(curve, key=lambda c: c.closed_loop_error)
+        limit = best.closed_loop_error + tolerance * best.closed_loop_standard_error
+        return min(c.num_modes for c in curve if c.closed_loop_error <= limit)
     best = min(c.heldout_nll for c in curve)
     return min(c.num_modes for c in curve if c.heldout_nll <= best + tolerance)
 
@@ -199,14 +219,15 @@ def select_num_modes(demos: Demonstrations, family: PidLawFamily, encoder, confi
     ``map_jobs(function, jobs)`` yields ``function(*job)`` in order (default: serially; the
     pipeline passes its worker pool, so ``rollout`` must pickle: a module-level function or a
     ``functools.partial`` of one). ``on_count(ModeCount)`` is called after each K.
-    ``rollout(model, heldout) -> float`` (the closed-loop error of a trained SDN on the
-    held-out episodes) is needed by ``criterion="closed_loop"`` and recorded for any criterion.
+    ``rollout(model, heldout)`` (the closed-loop errors of a trained SDN on the held-out
+    episodes, one per episode) is needed by ``criterion="closed_loop"`` and recorded for any
+    criterion.
     """
     if selection.criterion == "closed_loop" and rollout is None:
         raise ValueError("ModeSelectionConfig.criterion 'closed_loop' needs a rollout (a task "
                          "that runs the model on its plant, as the suitcase pipeline does); "
                          "use 'heldout' or 'bic' here")
-    tolerance = (selection.closed_loop_tolerance if selection.criterion == "closed_loop"
+    tolerance = (selection.closed_loop_standard_errors if selection.criterion == "closed_loop"
                  else selection.tolerance)
     restart_score = "closed_loop_error" if selection.criterion == "closed_loop" else "train_nll"
     train, heldout, held = split_episodes(demos, selection.holdout_fraction, seed)
@@ -225,7 +246,7 @@ def select_num_modes(demos: Demonstrations, family: PidLawFamily, encoder, confi
                           best["used_modes"], [r["train_nll"] for r in results],
                           [r["heldout_nll"] for r in results],
                           float(sum(r["seconds"] for r in results)),
-                          best["closed_loop_error"],
+                          best["closed_loop_error"], best["closed_loop_standard_error"],
                           [r["closed_loop_error"] for r in results if rollout is not None])
         curve.append(count)
         if on_count is not None:

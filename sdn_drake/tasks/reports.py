@@ -266,9 +266,10 @@ def _mode_count_lines(m: dict) -> list[str]:
                 f"K = {k} was set in the config (`modes: {k}`), not chosen from the data.", ""]
     closed = s["criterion"] == "closed_loop"
     rule = (f"the smallest K whose closed-loop error on the held-out demonstrations is within "
-            f"{100 * s['tolerance']:g} % of the best K's (the arm driven from each held-out "
-            "episode's first posture from the rendered images; the error is the mean over "
-            "frames of the largest joint distance from the demonstrated arm, rad)" if closed
+            f"{s['tolerance']:g} standard error(s) of the best K's (the arm driven from each "
+            "held-out episode's first posture from the rendered images; an episode's error is "
+            "the mean over its frames of the largest joint distance from the demonstrated arm, "
+            "rad; a K's error is the mean over the episodes, ± its standard error)" if closed
             else f"the smallest K whose NLL on held-out demonstrations is within "
             f"{s['tolerance']:g} nats/sample of the best K's")
     best = "least closed-loop error" if closed else "lowest training NLL"
@@ -278,14 +279,15 @@ def _mode_count_lines(m: dict) -> list[str]:
              f"episode(s) ({s['heldout_samples']} frames held out, {s['train_samples']} "
              f"fitted); each K scored by its best restart ({best}, no labels). The SDN restarts "
              "and the MDN use this K.", "",
-             "| K | closed-loop error (rad) | restarts' closed-loop errors | held-out NLL | "
-             "training NLL | modes used | seconds |", "|---|---|---|---|---|---|---|"]
+             "| K | closed-loop error ± s.e. (rad) | restarts' closed-loop errors | "
+             "held-out NLL | training NLL | modes used | seconds |", "|---|---|---|---|---|---|---|"]
     for c in s["curve"]:
         mark = " (chosen)" if c["num_modes"] == s["chosen"] else ""
         errors = c["restart_closed_loop_error"]
         lines.append(f"| {c['num_modes']}{mark} | "
                      + ("–" if c["closed_loop_error"] is None
-                        else f"{c['closed_loop_error']:.3f}") + " | "
+                        else f"{c['closed_loop_error']:.3f} ± "
+                        f"{c['closed_loop_standard_error']:.3f}") + " | "
                      + (", ".join(f"{v:.3f}" for v in errors) if errors else "–")
                      + f" | {c['heldout_nll']:.4f} | {c['train_nll']:.4f} | "
                      f"{c['used_modes']} | {c['seconds']:.0f} |")

@@ -86,9 +86,10 @@ def suitcase_selection_config(**overrides) -> ModeSelectionConfig:
     """The search over K (``modes="auto"``): K = 1..4, four restarts each at the SDN's epochs,
     a quarter of the episodes held out, each K scored in closed loop by its best restart
     (:func:`heldout_tracking_error`: the arm driven from the held-out episodes' first
-    postures, from images), the smallest K within 10 % of the best K's error, stopping one K
-    past the best (K = 1, 2, 3 when 2 wins). The held-out NLL is reported beside it; it kept
-    falling up to K = 4, where the closed loop fails (see the README)."""
+    postures, from images), the smallest K within one standard error (over the held-out
+    episodes) of the best K's error, stopping one K past the best (K = 1, 2, 3 when 2 wins).
+    The held-out NLL is reported beside it; it kept falling up to K = 4, where the closed loop
+    fails (see the README)."""
     settings = dict(max_modes=4, restarts=4, patience=1, criterion="closed_loop")
     settings.update(overrides)
     return ModeSelectionConfig(**settings)
@@ -445,35 +446,42 @@ def training_demonstrations(demos: Demonstrations, config) -> Demonstrations:
     return demos.select(keep)
 
 
-def tracking_error(controller, demos: Demonstrations,
-                   spec: SuitcaseSpec = DEFAULT_SUITCASE) -> float:
-    """How closely ``controller`` (an image-driven arm controller) imitates ``demos`` in closed
-    loop: the arm is driven from each episode's first posture (at rest, the lid closed) from
-    the rendered images alone, for as many frames as the episode, and the error is the mean
-    over the episodes and their frames of the largest joint distance (rad; the torso lift in
-    m) between the driven arm and the demonstrated one. It uses no phase labels or lid
-    angles."""
+def tracking_errors(controller, demos: Demonstrations,
+                    spec: SuitcaseSpec = DEFAULT_SUITCASE) -> np.ndarray:
+    """How closely ``controller`` (an image-driven arm controller) imitates each episode of
+    ``demos`` in closed loop: the arm is driven from each episode's first posture (at rest, the
+    lid closed) from the rendered images alone, for as many frames as the episode, and the
+    episode's error is the mean over its frames of the largest joint distance (rad; the torso
+    lift in m) between the driven arm and the demonstrated one. One error per episode, in the
+    order of their labels; no phase labels or lid angles are used."""
     n = demos.num_joints
     tracks = [demos.states[demos.episode == e, :n] for e in np.unique(demos.episode)]
     frames = max(len(track) for track in tracks)
     driven = run_closed_loop(controller, np.array([track[0] for track in tracks]),
                              frames * spec.control_period, spec, render=True)
-    errors = [np.abs(driven.states[driven.episode == i, :n][:len(track)] - track).max(-1).mean()
-              for i, track in enumerate(tracks)]
-    return float(np.mean(errors))
+    return np.array([
+        np.abs(driven.states[driven.episode == i, :n][:len(track)] - track).max(-1).mean()
+        for i, track in enumerate(tracks)])
+
+
+def tracking_error(controller, demos: Demonstrations,
+                   spec: SuitcaseSpec = DEFAULT_SUITCASE) -> float:
+    """The mean over the episodes of :func:`tracking_errors` (rad)."""
+    return float(np.mean(tracking_errors(controller, demos, spec)))
 
 
 def heldout_tracking_error(model, heldout: Demonstrations,
                            spec: SuitcaseSpec = DEFAULT_SUITCASE, switch: str = "argmax",
-                           seed: int = 0) -> float:
-    """:func:`tracking_error` of a trained torch model on held-out episodes: the ``rollout``
-    of ``criterion="closed_loop"`` in :func:`~sdn_drake.models.selection.select_num_modes`
-    (``switch``, ``seed``: :func:`~sdn_drake.systems.learned.controller_for`'s)."""
+                           seed: int = 0) -> np.ndarray:
+    """:func:`tracking_errors` (one per held-out episode) of a trained torch model: the
+    ``rollout`` of ``criterion="closed_loop"`` in
+    :func:`~sdn_drake.models.selection.select_num_modes` (``switch``, ``seed``:
+    :func:`~sdn_drake.systems.learned.controller_for`'s)."""
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "model.npz"
         save_model(model, path)
         controller = controller_for(path, switch=switch, seed=seed)
-    return tracking_error(controller, heldout, spec)
+    return tracking_errors(controller, heldout, spec)
 
 
 # ----------------------------------------------------------------------------- workers
@@ -536,7 +544,8 @@ def selection_stage(demos: Demonstrations, family: PidLawFamily,
     def report(count):
         if progress:
             closed = ("" if count.closed_loop_error is None else
-                      f", closed-loop error {count.closed_loop_error:.4f} rad")
+                      f", closed-loop error {count.closed_loop_error:.4f} ± "
+                      f"{count.closed_loop_standard_error:.4f} rad")
             print(f"K = {count.num_modes}: held-out NLL {count.heldout_nll:.4f}, training "
                   f"{count.train_nll:.4f} nats/sample, {count.used_modes} modes used{closed}",
                   flush=True)
