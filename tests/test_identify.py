@@ -51,13 +51,21 @@ def test_closed_loop_criterion_takes_the_smallest_k_within_standard_errors_of_th
 
 
 def test_closed_loop_scores_are_the_mean_and_standard_error_over_episodes():
-    mean, error = mean_and_standard_error([0.1, 0.2, 0.3, 0.4])
+    mean, error = mean_and_standard_error([0.1, 0.2, 0.3, 0.4], episodes=4)
     assert mean == pytest.approx(0.25)
     assert error == pytest.approx(np.std([0.1, 0.2, 0.3, 0.4], ddof=1) / 2)
-    assert mean_and_standard_error(0.7) == (0.7, 0.0)           # one episode: no scatter
-    for bad in ([], [0.1, float("nan")], [[0.1, 0.2]]):
-        with pytest.raises(ValueError, match="one finite error per held-out episode"):
-            mean_and_standard_error(bad)
+    assert mean_and_standard_error([0.7], episodes=1) == (0.7, 0.0)   # one episode: no scatter
+    for bad, episodes in ((0.7, 1), ([], 1), ([0.1, float("nan")], 2), ([[0.1, 0.2]], 2),
+                          ([0.1, 0.2, 0.3], 2)):            # a scalar, per-frame errors, ...
+        with pytest.raises(ValueError, match=f"one finite error per held-out episode "
+                                             f"\\({episodes}\\)"):
+            mean_and_standard_error(bad, episodes)
+    with pytest.raises(ValueError, match="closed_loop_standard_errors must be finite"):
+        ModeSelectionConfig(closed_loop_standard_errors=math.inf)
+    curve = [_count(1, 1.0), _count(2, 0.9)]
+    curve[0].closed_loop_error = curve[1].closed_loop_error = 0.5
+    with pytest.raises(ValueError, match="its standard error"):
+        choose_num_modes(curve, "closed_loop", 1.0)
 
 
 def test_identify_refuses_the_closed_loop_criterion_it_cannot_run():

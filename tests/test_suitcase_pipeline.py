@@ -16,7 +16,7 @@ from sdn_drake.models.selection import ModeSelectionConfig
 from sdn_drake.policy import Policy
 from sdn_drake.systems import LawPolicyController, SdnController, controller_for
 from sdn_drake.tasks.execution import ExecutionConfig
-from sdn_drake.tasks import reports, suitcase
+from sdn_drake.tasks import figures, reports, suitcase
 from sdn_drake.tasks.suitcase import (CLOSED_LOOP_SEED_OFFSET, CORRECTION_SEED_OFFSET,
                                       CorrectionConfig, SuitcasePipelineConfig, chosen_restart,
                                       kept_demonstrations, match_modes, record_stage,
@@ -67,6 +67,22 @@ def test_quick_suitcase_pipeline_writes_its_report(quick_suitcase_run):
 
 
 @pytest.mark.slow
+def test_the_report_and_figure_give_each_k_its_standard_error(tmp_path):
+    curve = [dict(num_modes=k, train_nll=1.0, heldout_nll=2.0, bic_per_sample=3.0,
+                  used_modes=k, seconds=1.0, closed_loop_error=error,
+                  closed_loop_standard_error=spread, restart_closed_loop_error=[error])
+             for k, error, spread in ((1, 0.34, 0.032), (2, 0.1, 0.022), (3, 0.071, 0.012))]
+    metrics = dict(num_modes=3, config=dict(selection=dict(max_modes=4)),
+                   selection=dict(chosen=3, criterion="closed_loop", tolerance=1.0,
+                                  curve=curve, heldout_episodes=[4, 7, 8, 10],
+                                  heldout_samples=400, train_samples=1100))
+    text = "\n".join(reports._mode_count_lines(metrics))
+    assert "| 3 (chosen) | 0.071 ± 0.012 |" in text and "| 2 | 0.100 ± 0.022 |" in text
+    assert "within 1 standard error(s) of the best K's (the arm" in text
+    figures.mode_count_figure(tmp_path / "curve.png", curve, 3, "closed_loop")
+    assert (tmp_path / "curve.png").stat().st_size > 0
+
+
 def test_auto_modes_choose_k_before_training_and_report_the_curve(tmp_path):
     out = tmp_path / "run"
     config = SuitcasePipelineConfig.quick(modes="auto", selection=TINY_SEARCH, trials=1,
@@ -88,7 +104,8 @@ def test_auto_modes_choose_k_before_training_and_report_the_curve(tmp_path):
     assert metrics["config"]["modes"] == "auto"
     report = (out / "report.md").read_text()
     assert "chosen by the `closed_loop` criterion" in report and "mode_count.png" in report
-    assert "within 1 standard error(s) of the best K's" in report
+    assert "within 1 standard error(s) of the best K's (one held-out episode: no standard " \
+        "error, so the least error)" in report
     assert (out / "mode_count.png").is_file()
     assert set(metrics["closed_loop"]) == {"sdn", "cnn", "mdn", "oracle"}
     # a K other than the demonstrator's two phases is said so in the report

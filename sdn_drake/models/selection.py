@@ -15,9 +15,10 @@ differently). The chosen K is
   standard error is that of the best K's mean error over the held-out episodes, so a larger K
   must beat a smaller one by more than the episodes' scatter). The errors come from a
   ``rollout(model, heldout)`` callable that the caller supplies, since only it can run the model
-  on its plant; it returns one error per held-out episode. The suitcase pipeline drives the arm
+  on its plant; it returns one error per held-out episode (with a single one, as when one long
+  episode is cut into pieces, the standard error is 0 and the rule takes the least error). The suitcase pipeline drives the arm
   from each held-out episode's first posture, from rendered images, and measures how far the
-  arm strays from the demonstration (:func:`sdn_drake.tasks.suitcase.heldout_tracking_error`).
+  arm strays from the demonstration (:func:`sdn_drake.tasks.suitcase.heldout_tracking_errors`).
   A mode must then earn its keep in closed loop, where a behaviour-cloned controller is used,
   not only frame by frame.
 
@@ -88,9 +89,9 @@ class ModeSelectionConfig:
         if self.criterion not in CRITERIA:
             raise ValueError(f"ModeSelectionConfig.criterion must be one of {CRITERIA}, got "
                              f"{self.criterion!r}")
-        if not self.closed_loop_standard_errors >= 0:
-            raise ValueError(f"ModeSelectionConfig.closed_loop_standard_errors must be >= 0, "
-                             f"got {self.closed_loop_standard_errors}")
+        if not 0 <= self.closed_loop_standard_errors < math.inf:
+            raise ValueError(f"ModeSelectionConfig.closed_loop_standard_errors must be finite "
+                             f"and >= 0, got {self.closed_loop_standard_errors}")
         if not (self.tolerance >= 0 and 0 <= self.min_usage < 1):
             raise ValueError("ModeSelectionConfig.tolerance must be >= 0 and min_usage in "
                              "[0, 1)")
@@ -120,7 +121,7 @@ class ModeSelection:
 
     chosen: int
     criterion: str
-    tolerance: float
+    tolerance: float            # nats per sample (heldout); standard errors (closed_loop)
     curve: list[ModeCount]
     train_samples: int
     heldout_samples: int
@@ -172,20 +173,22 @@ def fit_and_score(train: Demonstrations, heldout: Demonstrations, everything: De
     bic = 2 * len(train) * history["final_nll"] + num_parameters(model) * math.log(len(train))
     error = standard_error = None
     if rollout is not None:
-        error, standard_error = mean_and_standard_error(rollout(model, heldout))
+        error, standard_error = mean_and_standard_error(rollout(model, heldout),
+                                                        len(np.unique(heldout.episode)))
     return {"num_modes": config.num_modes, "seed": seed, "train_nll": history["final_nll"],
             "heldout_nll": heldout_nll, "bic_per_sample": bic / len(train),
             "used_modes": int(np.sum(shares >= min_usage)), "closed_loop_error": error,
             "closed_loop_standard_error": standard_error, "seconds": time.perf_counter() - t0}
 
 
-def mean_and_standard_error(errors) -> tuple[float, float]:
-    """The mean of a rollout's per-episode errors and its standard error (sample standard
-    deviation / sqrt(n); 0 for a single episode)."""
-    errors = np.atleast_1d(np.asarray(errors, dtype=float))
-    if errors.ndim != 1 or len(errors) == 0 or not np.all(np.isfinite(errors)):
+def mean_and_standard_error(errors, episodes: int) -> tuple[float, float]:
+    """The mean of a rollout's errors, one per held-out episode (``episodes`` of them), and
+    its standard error (sample standard deviation / sqrt(n); 0 for a single episode, where the
+    rule takes the least error)."""
+    errors = np.asarray(errors, dtype=float)
+    if errors.shape != (episodes,) or not np.all(np.isfinite(errors)):
         raise ValueError(f"a closed-loop rollout must return one finite error per held-out "
-                         f"episode, got {errors!r}")
+                         f"episode ({episodes}), got {errors!r}")
     spread = float(np.std(errors, ddof=1)) if len(errors) > 1 else 0.0
     return float(errors.mean()), spread / math.sqrt(len(errors))
 
@@ -197,6 +200,10 @@ def choose_num_modes(curve: list[ModeCount], criterion: str, tolerance: float) -
     if criterion == "bic":
         return min(curve, key=lambda c: c.bic_per_sample).num_modes
     if criterion == "closed_loop":
+        if any(c.closed_loop_error is None or c.closed_loop_standard_error is None
+               for c in curve):
+            raise ValueError("the closed_loop criterion needs every K's closed-loop error and "
+                             "its standard error")
         best = min(curve, key=lambda c: c.closed_loop_error)
         limit = best.closed_loop_error + tolerance * best.closed_loop_standard_error
         return min(c.num_modes for c in curve if c.closed_loop_error <= limit)

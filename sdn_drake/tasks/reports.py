@@ -265,13 +265,21 @@ def _mode_count_lines(m: dict) -> list[str]:
         return ["## Number of modes", "",
                 f"K = {k} was set in the config (`modes: {k}`), not chosen from the data.", ""]
     closed = s["criterion"] == "closed_loop"
-    rule = (f"the smallest K whose closed-loop error on the held-out demonstrations is within "
-            f"{s['tolerance']:g} standard error(s) of the best K's (the arm driven from each "
-            "held-out episode's first posture from the rendered images; an episode's error is "
-            "the mean over its frames of the largest joint distance from the demonstrated arm, "
-            "rad; a K's error is the mean over the episodes, ± its standard error)" if closed
-            else f"the smallest K whose NLL on held-out demonstrations is within "
-            f"{s['tolerance']:g} nats/sample of the best K's")
+    if closed:
+        best_error = min(s["curve"], key=lambda c: c["closed_loop_error"])
+        single = (" (one held-out episode: no standard error, so the least error)"
+                  if best_error["closed_loop_standard_error"] == 0 else "")
+        rule = (f"the smallest K whose closed-loop error on the held-out demonstrations is "
+                f"within {s['tolerance']:g} standard error(s) of the best K's{single} (the arm "
+                "driven from each held-out episode's first posture from the rendered images; an "
+                "episode's error is the mean over its frames of the largest joint distance from "
+                "the demonstrated arm, rad; a K's error is the mean over the episodes, ± its "
+                "standard error)")
+    elif s["criterion"] == "bic":
+        rule = "the K of least BIC on the training frames"
+    else:
+        rule = (f"the smallest K whose NLL on held-out demonstrations is within "
+                f"{s['tolerance']:g} nats/sample of the best K's")
     best = "least closed-loop error" if closed else "lowest training NLL"
     lines = ["## Number of modes (chosen from the data, not set)", "",
              f"K = {s['chosen']}, chosen by the `{s['criterion']}` criterion: {rule}. Fitted "

@@ -85,7 +85,7 @@ def suitcase_sdn_config(**overrides) -> SdnConfig:
 def suitcase_selection_config(**overrides) -> ModeSelectionConfig:
     """The search over K (``modes="auto"``): K = 1..4, four restarts each at the SDN's epochs,
     a quarter of the episodes held out, each K scored in closed loop by its best restart
-    (:func:`heldout_tracking_error`: the arm driven from the held-out episodes' first
+    (:func:`heldout_tracking_errors`: the arm driven from the held-out episodes' first
     postures, from images), the smallest K within one standard error (over the held-out
     episodes) of the best K's error, stopping one K past the best (K = 1, 2, 3 when 2 wins).
     The held-out NLL is reported beside it; it kept falling up to K = 4, where the closed loop
@@ -470,7 +470,7 @@ def tracking_error(controller, demos: Demonstrations,
     return float(np.mean(tracking_errors(controller, demos, spec)))
 
 
-def heldout_tracking_error(model, heldout: Demonstrations,
+def heldout_tracking_errors(model, heldout: Demonstrations,
                            spec: SuitcaseSpec = DEFAULT_SUITCASE, switch: str = "argmax",
                            seed: int = 0) -> np.ndarray:
     """:func:`tracking_errors` (one per held-out episode) of a trained torch model: the
@@ -536,7 +536,7 @@ def selection_stage(demos: Demonstrations, family: PidLawFamily,
                     progress: bool) -> ModeSelection:
     """K chosen on the training frames by ``config.selection``'s criterion on held-out
     episodes (the curve for the report); the fits, and for ``closed_loop`` their rollouts
-    (:func:`heldout_tracking_error`), run as ``config.execution`` says."""
+    (:func:`heldout_tracking_errors`), run as ``config.execution`` says."""
     def map_jobs(function, jobs):
         return run_jobs(function, jobs, config.execution,
                         "choosing K" if progress else None, unit="fit")
@@ -549,7 +549,7 @@ def selection_stage(demos: Demonstrations, family: PidLawFamily,
             print(f"K = {count.num_modes}: held-out NLL {count.heldout_nll:.4f}, training "
                   f"{count.train_nll:.4f} nats/sample, {count.used_modes} modes used{closed}",
                   flush=True)
-    rollout = (functools.partial(heldout_tracking_error, spec=spec, switch=config.switch,
+    rollout = (functools.partial(heldout_tracking_errors, spec=spec, switch=config.switch,
                                  seed=config.seed)
                if config.selection.criterion == "closed_loop" else None)
     return select_num_modes(demos, family, config.encoder, config.sdn, config.selection,
