@@ -16,11 +16,11 @@ differently). The chosen K is
   must beat a smaller one by more than the episodes' scatter). The errors come from a
   ``rollout(model, heldout)`` callable that the caller supplies, since only it can run the model
   on its plant; it returns one error per held-out episode (with a single one, as when one long
-  episode is cut into pieces, the standard error is 0 and the rule takes the least error). The suitcase pipeline drives the arm
-  from each held-out episode's first posture, from rendered images, and measures how far the
-  arm strays from the demonstration (:func:`sdn_drake.tasks.suitcase.heldout_tracking_errors`).
-  A mode must then earn its keep in closed loop, where a behaviour-cloned controller is used,
-  not only frame by frame.
+  episode is cut into pieces, the standard error is 0 and the rule takes the least error). The
+  suitcase pipeline drives the arm from each held-out episode's first posture, from rendered
+  images, and measures how far the arm strays from the demonstration
+  (:func:`sdn_drake.tasks.suitcase.heldout_tracking_errors`). A mode must then earn its keep in
+  closed loop, where a behaviour-cloned controller is used, not only frame by frame.
 
 The search stops once K is ``patience`` past the K the criterion picks so far. After the
 final fit, modes that no demonstration uses (argmax share below ``min_usage``) are dropped by

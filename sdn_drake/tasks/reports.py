@@ -288,7 +288,8 @@ def _mode_count_lines(m: dict) -> list[str]:
              f"fitted); each K scored by its best restart ({best}, no labels). The SDN restarts "
              "and the MDN use this K.", "",
              "| K | closed-loop error ± s.e. (rad) | restarts' closed-loop errors | "
-             "held-out NLL | training NLL | modes used | seconds |", "|---|---|---|---|---|---|---|"]
+             "held-out NLL | training NLL | modes used | seconds |",
+             "|---|---|---|---|---|---|---|"]
     for c in s["curve"]:
         mark = " (chosen)" if c["num_modes"] == s["chosen"] else ""
         errors = c["restart_closed_loop_error"]

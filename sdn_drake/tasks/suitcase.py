@@ -471,8 +471,8 @@ def tracking_error(controller, demos: Demonstrations,
 
 
 def heldout_tracking_errors(model, heldout: Demonstrations,
-                           spec: SuitcaseSpec = DEFAULT_SUITCASE, switch: str = "argmax",
-                           seed: int = 0) -> np.ndarray:
+                            spec: SuitcaseSpec = DEFAULT_SUITCASE, switch: str = "argmax",
+                            seed: int = 0) -> np.ndarray:
     """:func:`tracking_errors` (one per held-out episode) of a trained torch model: the
     ``rollout`` of ``criterion="closed_loop"`` in
     :func:`~sdn_drake.models.selection.select_num_modes` (``switch``, ``seed``:
