@@ -17,8 +17,10 @@ from sdn_drake.features import StateEncoderSpec
 from sdn_drake.laws import PidLawFamily
 from sdn_drake.models.io import save_model
 from sdn_drake.models.selection import (ModeCount, ModeSelectionConfig, choose_num_modes,
-                                        drop_unused_modes, mean_and_standard_error,
+                                        drop_unused_modes, episode_errors,
+                                        mean_and_standard_error, pooled_count,
                                         select_num_modes, split_episodes)
+from sdn_drake.demonstrations import DemonstrationError
 from sdn_drake.models.training import SdnConfig, TrainingData, train_sdn
 from sdn_drake.systems import SdnController
 from sdn_drake.tasks.execution import ExecutionConfig
@@ -51,15 +53,16 @@ def test_closed_loop_criterion_takes_the_smallest_k_within_standard_errors_of_th
 
 
 def test_closed_loop_scores_are_the_mean_and_standard_error_over_episodes():
-    mean, error = mean_and_standard_error([0.1, 0.2, 0.3, 0.4], episodes=4)
+    mean, error = mean_and_standard_error([0.1, 0.2, 0.3, 0.4])
     assert mean == pytest.approx(0.25)
     assert error == pytest.approx(np.std([0.1, 0.2, 0.3, 0.4], ddof=1) / 2)
-    assert mean_and_standard_error([0.7], episodes=1) == (0.7, 0.0)   # one episode: no scatter
+    assert mean_and_standard_error([0.7]) == (0.7, 0.0)     # one episode: no scatter
+    assert episode_errors(np.array([0.1, 0.2]), 2) == [0.1, 0.2]
     for bad, episodes in ((0.7, 1), ([], 1), ([0.1, float("nan")], 2), ([[0.1, 0.2]], 2),
                           ([0.1, 0.2, 0.3], 2)):            # a scalar, per-frame errors, ...
         with pytest.raises(ValueError, match=f"one finite error per held-out episode "
                                              f"\\({episodes}\\)"):
-            mean_and_standard_error(bad, episodes)
+            episode_errors(bad, episodes)
     with pytest.raises(ValueError, match="closed_loop_standard_errors must be finite"):
         ModeSelectionConfig(closed_loop_standard_errors=math.inf)
     curve = [_count(1, 1.0), _count(2, 0.9)]
@@ -98,13 +101,66 @@ def test_closed_loop_selection_scores_every_k_by_its_rollout_and_needs_one():
     assert all(c.restart_closed_loop_error == [c.closed_loop_error] * 2 for c in result.curve)
 
 
+def _rollout_error_by_episode(model, heldout):
+    """A stand-in for a closed loop whose error grows with the held-out episode's label, so a
+    pooled score shows which episodes it pooled; least at K = 2."""
+    return 1.0 + abs(model.num_modes - 2) + 0.1 * np.unique(heldout.episode)
+
+
+def test_closed_loop_selection_pools_the_splits_best_restarts():
+    system = testing_systems.rotor_tour()
+    demos = testing_systems.demonstrations(system, 300, seed=3)
+    selection = ModeSelectionConfig(criterion="closed_loop", max_modes=4, restarts=2,
+                                    splits=2, patience=1)
+    result = select_num_modes(demos, system.family, StateEncoderSpec(),
+                              SdnConfig(num_modes=1, epochs=1), selection,
+                              rollout=_rollout_error_by_episode)
+    held = np.array(result.heldout_episodes)
+    assert result.splits == 2 and len(held) == len(set(held)) == 4     # disjoint splits
+    assert result.heldout_samples == int(np.isin(demos.episode, held).sum())
+    assert result.chosen == 2 and [c.num_modes for c in result.curve] == [1, 2, 3]
+    for c in result.curve:      # every episode of both splits, one error each
+        assert c.closed_loop_error == pytest.approx(1 + abs(c.num_modes - 2) + 0.1 * held.mean())
+        assert c.closed_loop_standard_error == pytest.approx(0.1 * np.std(held, ddof=1) / 2)
+        assert len(c.restart_closed_loop_error) == len(c.restart_train_nll) == 4
+
+
+def test_a_count_pools_each_splits_best_restart():
+    def fit(train, heldout, samples, errors):
+        return {"train_nll": train, "heldout_nll": heldout, "heldout_samples": samples,
+                "bic_per_sample": 2 * train, "used_modes": len(errors), "seconds": 1.0,
+                "closed_loop_errors": errors, "closed_loop_error": float(np.mean(errors))}
+    fits = [[fit(1.0, 2.0, 100, [0.5, 0.7]), fit(0.9, 2.5, 100, [0.2, 0.4])],    # best: 2nd
+            [fit(1.2, 3.0, 300, [0.3, 0.3, 0.6]), fit(1.1, 9.0, 300, [0.9, 0.9, 0.9])]]
+    count = pooled_count(3, fits, "closed_loop_error")
+    pooled = [0.2, 0.4, 0.3, 0.3, 0.6]
+    assert count.closed_loop_error == pytest.approx(np.mean(pooled))
+    assert count.closed_loop_standard_error == pytest.approx(np.std(pooled, ddof=1) / 5 ** 0.5)
+    assert count.heldout_nll == pytest.approx((2.5 * 100 + 3.0 * 300) / 400)   # per sample
+    assert count.train_nll == pytest.approx(1.05) and count.bic_per_sample == pytest.approx(2.1)
+    assert count.used_modes == 3 and count.seconds == 4.0
+    assert count.restart_closed_loop_error == pytest.approx([0.6, 0.3, 0.4, 0.9])
+    by_likelihood = pooled_count(3, fits, "train_nll")      # 2nd restart of both splits
+    assert by_likelihood.closed_loop_error == pytest.approx(np.mean([0.2, 0.4, 0.9, 0.9, 0.9]))
+
+
 def test_split_holds_out_whole_episodes():
     demos = testing_systems.demonstrations(testing_systems.rotor_tour(), 500, seed=1)
-    train, held, episodes = split_episodes(demos, 0.25, seed=0)
+    [(train, held, episodes)] = split_episodes(demos, 0.25, seed=0)
     assert len(train) + len(held) == len(demos) and len(episodes) == 2
     assert not set(np.unique(train.episode)) & set(np.unique(held.episode))
+    splits = split_episodes(demos, 0.25, seed=0, splits=3)
+    np.testing.assert_array_equal(splits[0][2], episodes)       # the first split is the same
+    labels = np.concatenate([s[2] for s in splits])
+    assert len(labels) == len(set(labels)) == 6
+    for train, held, labels in splits:
+        assert len(train) + len(held) == len(demos)
+        np.testing.assert_array_equal(np.unique(held.episode), labels)
+    with pytest.raises(DemonstrationError, match=r"4 disjoint held-out sets of 5 episode\(s\) "
+                                                 r"need at least 20 episodes .* got 10"):
+        split_episodes(demos, 0.5, seed=0, splits=4)
     one = Demonstrations.from_arrays(demos.states[:200], demos.actions[:200], 0.05)
-    train, held, pieces = split_episodes(one, 0.2, seed=0)
+    [(train, held, pieces)] = split_episodes(one, 0.2, seed=0)
     assert len(pieces) == 2 and len(held) == 40
 
 

@@ -75,10 +75,17 @@ def test_the_report_and_figure_give_each_k_its_standard_error(tmp_path):
     metrics = dict(num_modes=3, config=dict(selection=dict(max_modes=4)),
                    selection=dict(chosen=3, criterion="closed_loop", tolerance=1.0,
                                   curve=curve, heldout_episodes=[4, 7, 8, 10],
-                                  heldout_samples=400, train_samples=1100))
+                                  heldout_samples=400, train_samples=1100, splits=1))
     text = "\n".join(reports._mode_count_lines(metrics))
     assert "| 3 (chosen) | 0.071 ± 0.012 |" in text and "| 2 | 0.100 ± 0.022 |" in text
     assert "within 1 standard error(s) of the best K's (the arm" in text
+    assert "less 4 whole held-out episode(s) (400 frames held out, 1100 fitted)" in text
+    metrics["selection"].update(heldout_episodes=[0, 4, 7, 8, 10, 12], heldout_samples=600,
+                                splits=2)
+    text = "\n".join(reports._mode_count_lines(metrics))
+    assert ("Scored on 2 disjoint held-out sets of 3 whole episode(s) each (6 episodes and "
+            "600 frames held out in all") in text
+    assert "pooled over the splits' held-out episodes" in text and "(split by split)" in text
     figures.mode_count_figure(tmp_path / "curve.png", curve, 3, "closed_loop")
     assert (tmp_path / "curve.png").stat().st_size > 0
 

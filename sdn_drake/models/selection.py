@@ -4,7 +4,10 @@ For K = 1, 2, ... up to ``max_modes`` SDNs are fitted (``restarts`` seeds each) 
 demonstrations less some held-out *episodes* (or pieces of one long episode); each K is scored
 on the held-out episodes by its best restart (no labels: the lowest training NLL; for
 ``closed_loop`` the least closed-loop error, as restarts that tie on likelihood can drive
-differently). The chosen K is
+differently). With ``splits`` > 1 this is repeated on that many disjoint held-out sets
+(repeated hold-out: each split fits its own ``restarts`` seeds on the other episodes), and each
+K's held-out scores pool the splits' best restarts, so one unlucky split does not decide K. The
+chosen K is
 
 - ``criterion="heldout"`` (default): the smallest K whose held-out NLL (nats per sample) is
   within ``tolerance`` of the best K's: a mode must earn its keep on unseen episodes;
@@ -12,8 +15,8 @@ differently). The chosen K is
 - ``criterion="closed_loop"``: the smallest K whose closed-loop error on the held-out episodes is
   within ``closed_loop_standard_errors`` standard errors of the best K's (the one-standard-error
   rule of Hastie, Tibshirani and Friedman, *The Elements of Statistical Learning*, 7.10: the
-  standard error is that of the best K's mean error over the held-out episodes, so a larger K
-  must beat a smaller one by more than the episodes' scatter). The errors come from a
+  standard error is that of the best K's mean error over the held-out episodes of every split,
+  so a larger K must beat a smaller one by more than the episodes' scatter). The errors come from a
   ``rollout(model, heldout)`` callable that the caller supplies, since only it can run the model
   on its plant; it returns one error per held-out episode (with a single one, as when one long
   episode is cut into pieces, the standard error is 0 and the rule takes the least error). The
@@ -51,7 +54,10 @@ class ModeSelectionConfig:
 
     Attributes:
         max_modes: the largest K tried.
-        restarts: seeds per K in the search.
+        restarts: seeds per K and split in the search.
+        splits: disjoint held-out sets each K is scored on (each a ``holdout_fraction`` of
+            the episodes; 1: a single hold-out). The search fits ``splits * restarts`` SDNs
+            per K.
         epochs: training epochs of each search fit (0: the SdnConfig's).
         holdout_fraction: share of the episodes held out to score each K (at least one).
         criterion: "heldout", "bic" or "closed_loop".
@@ -66,6 +72,7 @@ class ModeSelectionConfig:
 
     max_modes: int = 6
     restarts: int = 3
+    splits: int = 1
     epochs: int = 0
     holdout_fraction: float = 0.25
     criterion: str = "heldout"
@@ -78,7 +85,7 @@ class ModeSelectionConfig:
         self.validate()
 
     def validate(self):
-        for name in ("max_modes", "restarts", "patience"):
+        for name in ("max_modes", "restarts", "splits", "patience"):
             if getattr(self, name) < 1:
                 raise ValueError(f"ModeSelectionConfig.{name} must be >= 1, got "
                                  f"{getattr(self, name)}")
@@ -99,20 +106,23 @@ class ModeSelectionConfig:
 
 @dataclass
 class ModeCount:
-    """The score of one K: its best restart (by training NLL; by closed-loop error for the
-    closed_loop criterion) and every restart's scores."""
+    """The score of one K from each split's best restart (by training NLL; by closed-loop
+    error for the closed_loop criterion), and every fit's scores (split by split). With one
+    split the scores are its best restart's; with several, the held-out NLL and closed-loop
+    error pool the splits' held-out samples and episodes, and the training NLL and BIC are the
+    mean over the splits."""
 
     num_modes: int
-    train_nll: float            # nats per sample, best restart
-    heldout_nll: float          # nats per sample on the held-out episodes, best restart
-    bic_per_sample: float       # BIC / N_train of the best restart
-    used_modes: int             # modes the best restart uses on all demonstrations
+    train_nll: float            # nats per sample
+    heldout_nll: float          # nats per sample on the held-out episodes
+    bic_per_sample: float       # BIC / N_train
+    used_modes: int             # the most modes a best restart uses on all demonstrations
     restart_train_nll: list[float] = field(default_factory=list)
     restart_heldout_nll: list[float] = field(default_factory=list)
     seconds: float = 0.0
-    closed_loop_error: float | None = None      # mean rollout error, best restart (closed_loop)
-    closed_loop_standard_error: float | None = None     # of that mean, over held-out episodes
-    restart_closed_loop_error: list[float] = field(default_factory=list)
+    closed_loop_error: float | None = None      # mean rollout error per held-out episode
+    closed_loop_standard_error: float | None = None     # of that mean, over those episodes
+    restart_closed_loop_error: list[float] = field(default_factory=list)    # each fit's mean
 
 
 @dataclass
@@ -123,19 +133,22 @@ class ModeSelection:
     criterion: str
     tolerance: float            # nats per sample (heldout); standard errors (closed_loop)
     curve: list[ModeCount]
-    train_samples: int
-    heldout_samples: int
-    heldout_episodes: list[int]     # the pieces' indices when one episode was cut up
+    train_samples: int          # fitted per split (the mean over the splits)
+    heldout_samples: int        # held out, all splits together
+    heldout_episodes: list[int]     # every split's (the pieces' indices when one was cut up)
+    splits: int = 1
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
-def split_episodes(demos: Demonstrations, fraction: float, seed: int, blocks: int = 10):
-    """(training, held-out, held-out episode labels), holding out whole episodes (a
-    ``fraction`` of them, at least one; drawn with ``seed``). A single long episode (a tour
-    recorded in one go) is first cut into ``blocks`` contiguous pieces of time, and whole pieces
-    are held out."""
+def split_episodes(demos: Demonstrations, fraction: float, seed: int, splits: int = 1,
+                   blocks: int = 10) -> list[tuple[Demonstrations, Demonstrations, np.ndarray]]:
+    """One (training, held-out, held-out episode labels) per split, each holding out whole
+    episodes (a ``fraction`` of them, at least one); the splits' held-out sets are disjoint,
+    drawn one after another with ``seed`` (so the first is the same for any ``splits``). A
+    single long episode (a tour recorded in one go) is first cut into ``blocks`` contiguous
+    pieces of time, and whole pieces are held out."""
     episode = demos.episode
     if len(np.unique(episode)) == 1:
         if len(demos) < 2 * blocks:
@@ -145,9 +158,20 @@ def split_episodes(demos: Demonstrations, fraction: float, seed: int, blocks: in
         episode = np.arange(len(demos)) * blocks // len(demos)
     episodes = np.unique(episode)
     count = min(len(episodes) - 1, max(1, round(fraction * len(episodes))))
-    held = np.sort(np.random.default_rng(seed).choice(episodes, count, replace=False))
-    mask = np.isin(episode, held)
-    return demos.select(np.flatnonzero(~mask)), demos.select(np.flatnonzero(mask)), held
+    if splits * count > len(episodes):
+        raise DemonstrationError(f"{splits} disjoint held-out sets of {count} episode(s) need "
+                                 f"at least {splits * count} episodes (or pieces); got "
+                                 f"{len(episodes)}: lower ModeSelectionConfig.splits or "
+                                 f"holdout_fraction")
+    rng = np.random.default_rng(seed)
+    remaining, result = episodes, []
+    for _ in range(splits):
+        held = np.sort(rng.choice(remaining, count, replace=False))
+        remaining = np.setdiff1d(remaining, held)
+        mask = np.isin(episode, held)
+        result.append((demos.select(np.flatnonzero(~mask)), demos.select(np.flatnonzero(mask)),
+                       held))
+    return result
 
 
 def usage(model: SwitchingDensityNetwork, data: TrainingData) -> np.ndarray:
@@ -164,33 +188,60 @@ def fit_and_score(train: Demonstrations, heldout: Demonstrations, everything: De
                   family: PidLawFamily, encoder, config: SdnConfig, seed: int,
                   min_usage: float, rollout: Callable | None = None) -> dict:
     """One search fit (a worker job): trains on ``train``, scores on ``heldout`` (and, given
-    ``rollout``, in closed loop: the mean and standard error of ``rollout(model, heldout)``'s
-    per-episode errors); returns plain numbers (no model)."""
+    ``rollout``, in closed loop: ``rollout(model, heldout)``'s errors, one per held-out
+    episode, checked, and their mean); returns plain numbers (no model)."""
     t0 = time.perf_counter()
     model, history = train_sdn(train, family, encoder, config, seed)
     heldout_nll = mean_negative_log_likelihood(model, TrainingData(heldout, family, encoder))
     shares = usage(model, TrainingData(everything, family, encoder))
     bic = 2 * len(train) * history["final_nll"] + num_parameters(model) * math.log(len(train))
-    error = standard_error = None
+    errors = None
     if rollout is not None:
-        error, standard_error = mean_and_standard_error(rollout(model, heldout),
-                                                        len(np.unique(heldout.episode)))
+        errors = episode_errors(rollout(model, heldout), len(np.unique(heldout.episode)))
     return {"num_modes": config.num_modes, "seed": seed, "train_nll": history["final_nll"],
-            "heldout_nll": heldout_nll, "bic_per_sample": bic / len(train),
-            "used_modes": int(np.sum(shares >= min_usage)), "closed_loop_error": error,
-            "closed_loop_standard_error": standard_error, "seconds": time.perf_counter() - t0}
+            "heldout_nll": heldout_nll, "heldout_samples": len(heldout),
+            "bic_per_sample": bic / len(train), "used_modes": int(np.sum(shares >= min_usage)),
+            "closed_loop_errors": errors,
+            "closed_loop_error": None if errors is None else float(np.mean(errors)),
+            "seconds": time.perf_counter() - t0}
 
 
-def mean_and_standard_error(errors, episodes: int) -> tuple[float, float]:
-    """The mean of a rollout's errors, one per held-out episode (``episodes`` of them), and
-    its standard error (sample standard deviation / sqrt(n); 0 for a single episode, where the
-    rule takes the least error)."""
+def episode_errors(errors, episodes: int) -> list[float]:
+    """A rollout's errors as a list, after checking that there is one finite error per
+    held-out episode (``episodes`` of them)."""
     errors = np.asarray(errors, dtype=float)
     if errors.shape != (episodes,) or not np.all(np.isfinite(errors)):
         raise ValueError(f"a closed-loop rollout must return one finite error per held-out "
                          f"episode ({episodes}), got {errors!r}")
+    return errors.tolist()
+
+
+def mean_and_standard_error(errors) -> tuple[float, float]:
+    """The mean of per-episode errors and its standard error (sample standard deviation /
+    sqrt(n); 0 for a single episode, where the rule takes the least error)."""
+    errors = np.asarray(errors, dtype=float)
     spread = float(np.std(errors, ddof=1)) if len(errors) > 1 else 0.0
     return float(errors.mean()), spread / math.sqrt(len(errors))
+
+
+def pooled_count(num_modes: int, fits: list[list[dict]], restart_score: str) -> ModeCount:
+    """A K's score from its fits, ``fits[split][restart]``: each split's best restart (least
+    ``restart_score``) pooled over the splits (see :class:`ModeCount`)."""
+    bests = [min(split, key=lambda r: r[restart_score]) for split in fits]
+    every = [r for split in fits for r in split]
+    held = sum(b["heldout_samples"] for b in bests)
+    error = standard_error = None
+    if bests[0]["closed_loop_errors"] is not None:
+        error, standard_error = mean_and_standard_error(
+            [e for b in bests for e in b["closed_loop_errors"]])
+    return ModeCount(
+        num_modes, float(np.mean([b["train_nll"] for b in bests])),
+        float(sum(b["heldout_nll"] * (b["heldout_samples"] / held) for b in bests)),
+        float(np.mean([b["bic_per_sample"] for b in bests])),
+        max(b["used_modes"] for b in bests), [r["train_nll"] for r in every],
+        [r["heldout_nll"] for r in every], float(sum(r["seconds"] for r in every)),
+        error, standard_error,
+        [r["closed_loop_error"] for r in every if r["closed_loop_error"] is not None])
 
 
 def choose_num_modes(curve: list[ModeCount], criterion: str, tolerance: float) -> int:
@@ -220,8 +271,8 @@ def select_num_modes(demos: Demonstrations, family: PidLawFamily, encoder, confi
                      selection: ModeSelectionConfig, seed: int = 0,
                      map_jobs: Callable = _serial, on_count: Callable | None = None,
                      rollout: Callable | None = None) -> ModeSelection:
-    """Fits K = 1, 2, ... (``selection.restarts`` seeds each, seeds ``seed``, ``seed + 1``,
-    ...) and returns the curve and the chosen K.
+    """Fits K = 1, 2, ... (``selection.restarts`` seeds per split, seeds ``seed``,
+    ``seed + 1``, ... split after split) and returns the curve and the chosen K.
 
     ``map_jobs(function, jobs)`` yields ``function(*job)`` in order (default: serially; the
     pipeline passes its worker pool, so ``rollout`` must pickle: a module-level function or a
@@ -237,7 +288,7 @@ def select_num_modes(demos: Demonstrations, family: PidLawFamily, encoder, confi
     tolerance = (selection.closed_loop_standard_errors if selection.criterion == "closed_loop"
                  else selection.tolerance)
     restart_score = "closed_loop_error" if selection.criterion == "closed_loop" else "train_nll"
-    train, heldout, held = split_episodes(demos, selection.holdout_fraction, seed)
+    splits = split_episodes(demos, selection.holdout_fraction, seed, selection.splits)
     epochs = selection.epochs or config.epochs
     curve: list[ModeCount] = []
     for k in range(1, selection.max_modes + 1):
@@ -245,16 +296,13 @@ def select_num_modes(demos: Demonstrations, family: PidLawFamily, encoder, confi
         settings.num_modes, settings.epochs = k, epochs
         settings.init_candidates = max(settings.init_candidates, k)
         settings.mode_prior = None
-        jobs = [(train, heldout, demos, family, encoder, settings, seed + r,
-                 selection.min_usage, rollout) for r in range(selection.restarts)]
+        jobs = [(train, heldout, demos, family, encoder, settings,
+                 seed + s * selection.restarts + r, selection.min_usage, rollout)
+                for s, (train, heldout, _) in enumerate(splits)
+                for r in range(selection.restarts)]
         results = list(map_jobs(fit_and_score, jobs))
-        best = min(results, key=lambda r: r[restart_score])
-        count = ModeCount(k, best["train_nll"], best["heldout_nll"], best["bic_per_sample"],
-                          best["used_modes"], [r["train_nll"] for r in results],
-                          [r["heldout_nll"] for r in results],
-                          float(sum(r["seconds"] for r in results)),
-                          best["closed_loop_error"], best["closed_loop_standard_error"],
-                          [r["closed_loop_error"] for r in results if rollout is not None])
+        count = pooled_count(k, [results[s * selection.restarts:(s + 1) * selection.restarts]
+                                 for s in range(len(splits))], restart_score)
         curve.append(count)
         if on_count is not None:
             on_count(count)
@@ -262,7 +310,9 @@ def select_num_modes(demos: Demonstrations, family: PidLawFamily, encoder, confi
             break
     chosen = choose_num_modes(curve, selection.criterion, tolerance)
     return ModeSelection(chosen, selection.criterion, tolerance, curve,
-                         len(train), len(heldout), [int(e) for e in held])
+                         round(np.mean([len(train) for train, _, _ in splits])),
+                         sum(len(heldout) for _, heldout, _ in splits),
+                         sorted(int(e) for _, _, held in splits for e in held), len(splits))
 
 
 def drop_unused_modes(model: SwitchingDensityNetwork, data: TrainingData, min_usage: float):

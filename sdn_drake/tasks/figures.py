@@ -334,7 +334,7 @@ def mode_count_figure(path, curve: list[dict], chosen: int, criterion: str):
         for c in curve:
             errors = c["restart_closed_loop_error"]
             axes[1].plot([c["num_modes"]] * len(errors), errors, ".", color="0.6",
-                         label="every restart" if c is curve[0] else None)
+                         label="every fit" if c is curve[0] else None)
         axes[1].errorbar(ks, [c["closed_loop_error"] for c in curve],
                          yerr=[c["closed_loop_standard_error"] for c in curve], fmt="o-",
                          color="k", capsize=3, label="best restart ± s.e.")

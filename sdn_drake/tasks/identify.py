@@ -351,8 +351,9 @@ def identify_report(result: IdentifyResult, family: PidLawFamily, figure_names) 
         lines += ["", f"## Number of modes: {s['chosen']} (criterion: {s['criterion']}, "
                   f"tolerance {s['tolerance']} nats/sample)", "",
                   f"{s['heldout_samples']} samples ({len(s['heldout_episodes'])} whole "
-                  "episodes, or pieces of one) held out; best restart of each K by training "
-                  "NLL.", "",
+                  f"episodes, or pieces of one, in {s['splits']} disjoint held-out set(s)) "
+                  "held out; each K scored by the best restart of each set by training NLL, "
+                  "pooled over the sets.", "",
                   "| K | held-out NLL | training NLL | BIC / N | modes used |",
                   "|---|---|---|---|---|"]
         for c in s["curve"]:

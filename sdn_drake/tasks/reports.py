@@ -281,13 +281,22 @@ def _mode_count_lines(m: dict) -> list[str]:
         rule = (f"the smallest K whose NLL on held-out demonstrations is within "
                 f"{s['tolerance']:g} nats/sample of the best K's")
     best = "least closed-loop error" if closed else "lowest training NLL"
+    held = len(s["heldout_episodes"])
+    if s["splits"] == 1:
+        fitted = (f"Fitted on the training frames less {held} whole held-out episode(s) "
+                  f"({s['heldout_samples']} frames held out, {s['train_samples']} fitted); "
+                  f"each K scored by its best restart ({best}, no labels).")
+    else:
+        fitted = (f"Scored on {s['splits']} disjoint held-out sets of {held // s['splits']} "
+                  f"whole episode(s) each ({held} episodes and {s['heldout_samples']} frames "
+                  f"held out in all; each split fitted on the other training frames, about "
+                  f"{s['train_samples']}); each K scored by each split's best restart ({best}, "
+                  "no labels), pooled over the splits' held-out episodes.")
     lines = ["## Number of modes (chosen from the data, not set)", "",
-             f"K = {s['chosen']}, chosen by the `{s['criterion']}` criterion: {rule}. Fitted "
-             f"on the training frames less {len(s['heldout_episodes'])} whole held-out "
-             f"episode(s) ({s['heldout_samples']} frames held out, {s['train_samples']} "
-             f"fitted); each K scored by its best restart ({best}, no labels). The SDN restarts "
-             "and the MDN use this K.", "",
-             "| K | closed-loop error ± s.e. (rad) | restarts' closed-loop errors | "
+             f"K = {s['chosen']}, chosen by the `{s['criterion']}` criterion: {rule}. {fitted} "
+             "The SDN restarts and the MDN use this K.", "",
+             "| K | closed-loop error ± s.e. (rad) | every fit's closed-loop error"
+             + (" (split by split)" if s["splits"] > 1 else "") + " | "
              "held-out NLL | training NLL | modes used | seconds |",
              "|---|---|---|---|---|---|---|"]
     for c in s["curve"]:

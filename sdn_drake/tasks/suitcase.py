@@ -83,14 +83,15 @@ def suitcase_sdn_config(**overrides) -> SdnConfig:
 
 
 def suitcase_selection_config(**overrides) -> ModeSelectionConfig:
-    """The search over K (``modes="auto"``): K = 1..4, four restarts each at the SDN's epochs,
-    a quarter of the episodes held out, each K scored in closed loop by its best restart
-    (:func:`heldout_tracking_errors`: the arm driven from the held-out episodes' first
-    postures, from images), the smallest K within one standard error (over the held-out
-    episodes) of the best K's error, stopping one K past the best (K = 1, 2, 3 when 2 wins).
-    The held-out NLL is reported beside it; it kept falling up to K = 4, where the closed loop
-    fails (see the README)."""
-    settings = dict(max_modes=4, restarts=4, patience=1, criterion="closed_loop")
+    """The search over K (``modes="auto"``): K = 1..4 at the SDN's epochs, scored on three
+    disjoint held-out sets of a quarter of the episodes each (two restarts per set), each K
+    scored in closed loop by each set's best restart (:func:`heldout_tracking_errors`: the
+    arm driven from the held-out episodes' first postures, from images), pooled over the sets'
+    episodes; the smallest K within one standard error (over those episodes) of the best K's
+    error, stopping one K past the best (K = 1, 2, 3 when 2 wins). A single held-out set of
+    four episodes made the choice depend on which four (see the README). The held-out NLL is
+    reported beside it; it kept falling up to K = 4."""
+    settings = dict(max_modes=4, restarts=2, splits=3, patience=1, criterion="closed_loop")
     settings.update(overrides)
     return ModeSelectionConfig(**settings)
 
