@@ -323,8 +323,9 @@ def _mode_colours(num_modes: int) -> ListedColormap:
 
 def mode_count_figure(path, curve: list[dict], chosen: int, criterion: str):
     """The K-selection curve: held-out and training NLL per sample (nats); beside it the
-    closed-loop error on the held-out episodes (rad: best restart with its standard error over
-    the episodes, and every restart) where the search measured it, else BIC per sample."""
+    closed-loop error on the held-out episodes (rad: each held-out set's best restart, pooled,
+    with its standard error over the episodes, and every fit) where the search measured it,
+    else BIC per sample."""
     fig = Figure(figsize=(10, 3.6), constrained_layout=True)
     axes = fig.subplots(1, 2)
     ks = [c["num_modes"] for c in curve]
@@ -337,12 +338,12 @@ def mode_count_figure(path, curve: list[dict], chosen: int, criterion: str):
                          label="every fit" if c is curve[0] else None)
         axes[1].errorbar(ks, [c["closed_loop_error"] for c in curve],
                          yerr=[c["closed_loop_standard_error"] for c in curve], fmt="o-",
-                         color="k", capsize=3, label="best restart ± s.e.")
+                         color="k", capsize=3, label="best restart per held-out set ± s.e.")
         right = "closed-loop error on held-out episodes (rad)"
     else:
         axes[1].plot(ks, [c["bic_per_sample"] for c in curve], "o-", color="k")
         right = "BIC / N"
-    for ax, title in zip(axes, ("NLL per sample (nats), best restart", right)):
+    for ax, title in zip(axes, ("NLL per sample (nats), best restart per held-out set", right)):
         ax.axvline(chosen, color="tab:red", lw=1, label=f"chosen K = {chosen} ({criterion})")
         ax.set_xlabel("number of modes K")
         ax.set_title(title)
