@@ -59,7 +59,7 @@ class ModeSelectionConfig:
             the episodes; 1: a single hold-out). The search fits ``splits * restarts`` SDNs
             per K.
         epochs: training epochs of each search fit (0: the SdnConfig's).
-        holdout_fraction: share of the episodes held out to score each K (at least one).
+        holdout_fraction: share of the episodes each held-out set holds (at least one).
         criterion: "heldout", "bic" or "closed_loop".
         tolerance: nats per sample by which a larger K must beat a smaller one (held-out).
         closed_loop_standard_errors: how many standard errors (of the best K's mean

@@ -90,7 +90,7 @@ def suitcase_selection_config(**overrides) -> ModeSelectionConfig:
     episodes; the smallest K within one standard error (over those episodes) of the best K's
     error, stopping one K past the best (K = 1, 2, 3 when 2 wins). A single held-out set of
     four episodes made the choice depend on which four (see the README). The held-out NLL is
-    reported beside it; it kept falling up to K = 4."""
+    reported beside it; it keeps falling as K grows, wherever the search went on."""
     settings = dict(max_modes=4, restarts=2, splits=3, patience=1, criterion="closed_loop")
     settings.update(overrides)
     return ModeSelectionConfig(**settings)
