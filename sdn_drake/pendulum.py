@@ -52,10 +52,6 @@ class PendulumSpec:
         mass = self.inertia / length ** 2
         return dict(mass=mass, length=length, gravity=self.gravity, damping=self.damping)
 
-    @property
-    def episode_duration(self) -> float:
-        return self.episode_steps * self.control_period
-
     def energy(self, state) -> np.ndarray:
         """Mechanical energy relative to resting upright (J): 0 upright at rest, -m g l hanging."""
         state = np.asarray(state, dtype=float)
