@@ -13,7 +13,7 @@ from pathlib import Path
 
 from sdn_drake import __version__
 from sdn_drake.checkpoint import CheckpointError
-from sdn_drake.config import ConfigError, dump_config, load_config
+from sdn_drake.config import ConfigError, dump_config, load_config, overlay_changes
 from sdn_drake.demonstrations import DemonstrationError
 from sdn_drake.diagrams.plant import PlantModelError
 from sdn_drake.files import OutputFolderError
@@ -46,6 +46,16 @@ def _positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not 0 < value < float("inf"):
+        raise argparse.ArgumentTypeError(f"must be > 0 (seconds), got {text}")
     return value
 
 
@@ -119,16 +129,17 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--no-progress", action="store_true", help="hide progress bars")
     i = sub.add_parser("identify", help="identify a hybrid PID controller from your own "
                        "demonstrations (.npz or .csv)")
-    i.add_argument("demos", type=Path, help="demonstrations: .npz (sdn-drake) or .csv (header "
-                   "q0.., v0.., u0.., episode, optional time and mode)")
-    i.add_argument("--family", type=Path, required=True,
-                   help="the PID law family as YAML (PidLawFamily fields)")
+    i.add_argument("demos", type=Path, nargs="?",
+                   help="demonstrations: .npz (sdn-drake) or .csv (header q0.., v0.., u0.., "
+                   "episode, optional time and mode); required")
+    i.add_argument("--family", type=Path,
+                   help="the PID law family as YAML (PidLawFamily fields; required)")
     i.add_argument("--modes", default=None,
                    help="number of modes, or 'auto' to choose it from the data (default auto)")
     i.add_argument("--plant", default=None,
                    help="model file (.sdf/.urdf, or package:// URL) of the fully actuated "
                    "plant: analyse every mode on it")
-    i.add_argument("--period", type=float, default=None,
+    i.add_argument("--period", type=_positive_float, default=None,
                    help="control period (s) for a CSV without a time column")
     i.add_argument("--out", type=Path, help="output folder: new, or one sdn-drake wrote "
                    "(replaced atomically)")
@@ -137,7 +148,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="print the settings as YAML and exit")
     i.add_argument("--seed", type=_seed, default=None, help="base seed (default 0)")
     i.add_argument("--restarts", type=_positive_int, default=None,
-                   help="final fits, the one of lowest NLL kept (default 5)")
+                   help="final fits, the one of lowest NLL kept (default 5; 2 with --quick)")
     _execution_options(i)
     i.add_argument("--quick", action="store_true",
                    help="small settings for CI and tests (a smoke test, not an identification)")
@@ -169,10 +180,17 @@ def _execution(args, execution: ExecutionConfig) -> ExecutionConfig:
     return execution
 
 
+def _settings(config_class, args):
+    """The config from --config (or the defaults), with --quick's small settings on top."""
+    config = load_config(config_class, args.config) if args.config else config_class()
+    if args.quick:
+        overlay_changes(config, config_class(), config_class.quick())
+    return config
+
+
 def _pipeline_config(config_class, args):
-    """The config from --config (or the defaults, or --quick's), then the shared options."""
-    config = load_config(config_class, args.config) if args.config else (
-        config_class.quick() if args.quick else config_class())
+    """The config from --config (or the defaults), then --quick and the shared options."""
+    config = _settings(config_class, args)
     for option, name in (("seed", "seed"), ("seeds", "num_seeds")):
         if getattr(args, option) is not None:
             setattr(config, name, getattr(args, option))
@@ -186,8 +204,7 @@ def _identify(args):
     from sdn_drake.laws import PidLawFamily
     from sdn_drake.tasks.identify import IdentifyConfig, run_identify
 
-    config = load_config(IdentifyConfig, args.config) if args.config else (
-        IdentifyConfig.quick() if args.quick else IdentifyConfig())
+    config = _settings(IdentifyConfig, args)
     for option, name in (("seed", "seed"), ("restarts", "restarts"), ("modes", "modes")):
         if getattr(args, option) is not None:
             setattr(config, name, getattr(args, option))
@@ -199,6 +216,9 @@ def _identify(args):
     if args.print_config:
         print(dump_config(config), end="")
         return
+    if args.demos is None or args.family is None:
+        raise ConfigError("identify needs the demonstrations file and --family FAMILY.yaml "
+                          "(only --print-config runs without them)")
     if args.out is None:
         raise OutputFolderError("--out is required (the output folder)")
     family = load_config(PidLawFamily, args.family)

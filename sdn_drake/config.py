@@ -13,9 +13,11 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import typing
 from pathlib import Path
 from typing import TypeVar
 
+import yaml
 from pydrake.common.yaml import yaml_dump, yaml_dump_typed, yaml_load, yaml_load_typed
 
 T = TypeVar("T")
@@ -48,7 +50,26 @@ def config_from_dict(schema: type[T], data, source: str) -> T:
     return config_from_yaml(schema, json.dumps(data), source)
 
 
-_LOAD_ERRORS = (RuntimeError, ValueError, TypeError, KeyError, AttributeError)
+# What Drake's typed YAML raises for a value of the wrong shape: it asserts that a nested
+# config is given as a mapping (``sdn: 3``), hence AssertionError.
+_LOAD_ERRORS = (RuntimeError, ValueError, TypeError, KeyError, AttributeError, AssertionError)
+
+
+def _scalar_for_list(schema, data, prefix: str = "") -> str | None:
+    """The dotted name of a ``list`` field of ``schema`` that ``data`` gives as one string
+    (``learned: kp``), which Drake's typed YAML would read as a list of its characters."""
+    if not isinstance(data, dict):
+        return None
+    hints = typing.get_type_hints(schema)
+    for name, value in data.items():
+        hint = hints.get(name)
+        if typing.get_origin(hint) is list and isinstance(value, str):
+            return prefix + name
+        if dataclasses.is_dataclass(hint):
+            inner = _scalar_for_list(hint, value, f"{prefix}{name}.")
+            if inner:
+                return inner
+    return None
 
 
 def _failing_field(schema, data, prefix: str = "") -> str | None:
@@ -69,16 +90,44 @@ def _failing_field(schema, data, prefix: str = "") -> str | None:
 def config_from_yaml(schema: type[T], text: str, source: str) -> T:
     """``schema`` filled from YAML text, then validated; ConfigError naming ``source`` and the
     field."""
+    if not text.strip():
+        raise ConfigError(f"{source}: the config file is empty (give name: value lines, as "
+                          f"--print-config writes, or leave the option out for the defaults)")
+    try:
+        data = yaml_load(data=text)
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(err, "problem", None) or str(err)
+        raise ConfigError(f"{source}: not valid YAML{where}: {problem}") from err
+    if not isinstance(data, dict):
+        found = "nothing (an empty file)" if data is None else f"a {type(data).__name__}"
+        raise ConfigError(f"{source}: expected a mapping of {schema.__name__} fields "
+                          f"(name: value lines, as --print-config writes), got {found}")
+    scalar = _scalar_for_list(schema, data)
+    if scalar:
+        text = _data_at(data, scalar)
+        raise ConfigError(f"{source}: field {scalar!r} must be a list (for example [{text}]), "
+                          f"got the string {text!r}")
     try:
         config = yaml_load_typed(schema=schema, data=text)
     except _LOAD_ERRORS as err:
         try:
-            field = _failing_field(schema, yaml_load(data=text))
+            field = _failing_field(schema, data)
         except _LOAD_ERRORS:
             field = None
         where = f" field {field!r}" if field else ""
-        raise ConfigError(f"{source}: not a valid {schema.__name__}{where} ({err})") from err
+        detail = ("a group of settings must be given as a mapping of its fields"
+                  if isinstance(err, AssertionError) else err)
+        raise ConfigError(f"{source}: not a valid {schema.__name__}{where} ({detail})") from err
     return _checked(config, source)
+
+
+def _data_at(data: dict, dotted: str):
+    """The value at a dotted field name in nested YAML data."""
+    for name in dotted.split("."):
+        data = data[name]
+    return data
 
 
 def load_config(schema: type[T], path) -> T:
@@ -99,6 +148,19 @@ def dump_config(config) -> str:
 def config_to_dict(config) -> dict:
     """A JSON-ready dict of a config dataclass (for metrics and checkpoints)."""
     return json.loads(json.dumps(dataclasses.asdict(config)))
+
+
+def overlay_changes(config, base, changed):
+    """Sets on ``config`` every field (nested configs field by field) in which ``changed``
+    differs from ``base``: a preset such as ``quick()`` applied on top of a loaded config."""
+    for item in dataclasses.fields(config):
+        old, new = getattr(base, item.name), getattr(changed, item.name)
+        if dataclasses.is_dataclass(new) and dataclasses.is_dataclass(getattr(config,
+                                                                              item.name)):
+            overlay_changes(getattr(config, item.name), old, new)
+        elif old != new:
+            setattr(config, item.name, new)
+    return config
 
 
 def check_seed_and_counts(config, *names: str):

@@ -16,6 +16,7 @@ Readers for a user's own data: :func:`read_csv` (a CSV with the header of :data:
 
 import csv
 import json
+import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -273,11 +274,13 @@ def read_demonstrations(path, period: float | None = None) -> "Demonstrations":
     ``.csv`` (see :func:`read_csv`; ``period`` in s when it has no time column)."""
     path = Path(path)
     if path.suffix.lower() == ".npz":
-        return Demonstrations.load(path)
+        demos = Demonstrations.load(path)
+        _check_episodes(demos.episode, np.arange(len(demos)), str(path), "row")
+        return demos
     if path.suffix.lower() == ".csv":
         return read_csv(path, period)
     raise DemonstrationError(f"{path}: unknown demonstrations format {path.suffix!r}; expected "
-                             ".npz (sdn-drake) or .csv ({CSV_HELP})")
+                             f".npz (sdn-drake) or .csv ({CSV_HELP})")
 
 
 def _csv_columns(path: Path, header: list[str]) -> tuple[int, dict[str, int]]:
@@ -319,9 +322,12 @@ def read_csv(path, period: float | None = None) -> Demonstrations:
         DemonstrationError naming the file, the line (1 is the header) and the column of the
         first problem: a missing or unknown column, a short row, a value that is not a number,
         NaN or inf, an episode whose rows are not contiguous, time that does not increase
-        within an episode, or an episode of one sample (no transition to learn from).
+        within an episode, or an episode of one sample (no transition to learn from); a
+        period that is not > 0.
     """
     path = Path(path)
+    if period is not None and not 0 < period < math.inf:
+        raise DemonstrationError(f"{path}: period must be > 0 s, got {period}")
     try:
         with open(path, newline="") as f:
             rows = list(csv.reader(f))

@@ -91,12 +91,13 @@ def remove_stale_partials(out: Path):
                 shutil.rmtree(leftover, ignore_errors=True)
 
 
-def check_output_folder(out, inputs: Iterable = (), force: bool = False) -> Path:
+def check_output_folder(out, inputs: Iterable = (), force: bool | None = False) -> Path:
     """Returns ``out`` as a Path if sdn-drake may (re)write it, else raises OutputFolderError.
 
     Refused: an empty path or the current directory (or one of its parents); an existing
     file; a folder that holds one of ``inputs`` (the command's own input files); a non-empty
-    folder that sdn-drake did not create (no marker file), unless ``force``.
+    folder that sdn-drake did not create (no marker file), unless ``force`` (None: the
+    command has no --force).
     """
     if out is None or str(out).strip() in ("", "."):
         raise OutputFolderError("--out: give a new or sdn-drake output folder, not an empty path "
@@ -116,7 +117,8 @@ def check_output_folder(out, inputs: Iterable = (), force: bool = False) -> Path
                                     "output to another folder")
     if out.is_dir() and any(out.iterdir()) and not (out / MARKER).is_file() and not force:
         raise OutputFolderError(f"{out}: is a non-empty folder that sdn-drake did not create; "
-                                "choose another --out, or pass --force to replace it")
+                                "choose another --out" + ("" if force is None else
+                                                          ", or pass --force to replace it"))
     for parent in resolved.parents:
         if parent.exists() and not parent.is_dir():
             raise OutputFolderError(f"{out}: {parent} is a file, not a folder")

@@ -150,6 +150,12 @@ def test_bad_demonstration_files_name_the_file(tmp_path):
     np.savez(path, **stored)
     with pytest.raises(DemonstrationError, match=f"{path}: time must increase"):
         Demonstrations.load(path)
+    arrays = _demo_arrays()
+    arrays["episode"] = np.r_[np.zeros(len(arrays["episode"]) - 1), 1]
+    arrays["time"] = np.arange(len(arrays["time"])) * 0.05
+    Demonstrations(**arrays).save(path)            # fine as a dataset, not to learn from:
+    with pytest.raises(DemonstrationError, match=f"{path}: row .*: episode 1 has one sample"):
+        sdn_drake.read_demonstrations(path)
 
 
 @pytest.mark.parametrize("call,message", [
@@ -209,6 +215,8 @@ def test_output_folders_that_would_hurt_are_refused(checkpoint, tmp_path):
         (["pendulum", "--config", tmp_path / "none.yaml", "--out", tmp_path / "x"],
          ["none.yaml", "cannot read"]),
         (["analyse", tmp_path / "nope.npz", "--out", tmp_path / "y"], ["no such checkpoint"]),
+        (["sweep", "inspection", "--out", mine], ["did not create"]),
+        (["identify", "--out", tmp_path / "z"], ["needs the demonstrations file and --family"]),
     ]
     for args, fragments in cases:
         _one_line_error(_cli(*args, cwd=tmp_path), *fragments)
@@ -225,6 +233,70 @@ def test_a_bad_config_file_is_one_line_naming_the_field(tmp_path):
     config.write_text("num_seeds: 0\n")
     _one_line_error(_cli("pendulum", "--config", config, "--out", tmp_path / "o"),
                     "num_seeds must be >= 1")
+
+
+@pytest.mark.parametrize("text, fragments", [
+    ("seed: [1\n", ["not valid YAML at line 2", "expected ',' or ']'"]),
+    ("sdn: 3\n", ["field 'sdn'", "a mapping of its fields"]),
+    ("", ["the config file is empty"]),
+    ("- 1\n", ["expected a mapping of PendulumPipelineConfig fields", "got a list"]),
+    ("sdn: {temperature: {start: x}}\n", ["field 'sdn.temperature.start'"]),
+])
+def test_malformed_config_files_are_config_errors_naming_the_file(tmp_path, text, fragments):
+    from sdn_drake.config import ConfigError, load_config
+    from sdn_drake.tasks.pendulum import PendulumPipelineConfig
+    path = tmp_path / "c.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as error:
+        load_config(PendulumPipelineConfig, path)
+    for fragment in [str(path), *fragments]:
+        assert fragment in str(error.value), str(error.value)
+
+
+def test_a_scalar_for_a_list_is_refused_not_split_into_characters(tmp_path):
+    from sdn_drake.config import ConfigError, load_config
+    from sdn_drake.laws import PidLawFamily
+    path = tmp_path / "family.yaml"
+    path.write_text("learned: kp\n")
+    with pytest.raises(ConfigError, match=r"field 'learned' must be a list \(for example \[kp\]"):
+        load_config(PidLawFamily, path)
+
+
+def test_quick_applies_on_top_of_a_config_file(tmp_path):
+    """--quick changes what quick() changes and keeps the file's other settings; alone it is
+    exactly quick()."""
+    from sdn_drake.config import overlay_changes
+    from sdn_drake.tasks.identify import IdentifyConfig
+    from sdn_drake.tasks.inspection import InspectionPipelineConfig
+    from sdn_drake.tasks.pendulum import PendulumPipelineConfig
+    from sdn_drake.tasks.suitcase import SuitcasePipelineConfig
+    for schema in (PendulumPipelineConfig, InspectionPipelineConfig, SuitcasePipelineConfig,
+                   IdentifyConfig):
+        assert overlay_changes(schema(), schema(), schema.quick()) == schema.quick()
+    (tmp_path / "c.yaml").write_text("seed: 3\nsdn: {regulariser_weight: 0.2}\n")
+    printed = _cli("pendulum", "--config", tmp_path / "c.yaml", "--quick", "--print-config")
+    assert printed.returncode == 0, printed.stderr
+    assert "seed: 3\n" in printed.stdout and "num_seeds: 2\n" in printed.stdout
+    assert "  epochs: 40\n" in printed.stdout and "  regulariser_weight: 0.2\n" in printed.stdout
+
+
+def test_a_script_without_a_main_guard_is_told_what_to_do(tmp_path):
+    """Spawned workers import the script again; the error says to guard it, not only that
+    the process pool broke."""
+    script = tmp_path / "unguarded.py"
+    script.write_text("import math\nfrom sdn_drake.tasks.execution import ExecutionConfig, "
+                      "run_jobs\nprint(list(run_jobs(math.sqrt, [(4.0,)], "
+                      "ExecutionConfig(workers=1))))\n")
+    result = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                            timeout=120, cwd=tmp_path)
+    assert result.returncode != 0
+    assert 'if __name__ == "__main__":' in result.stderr.strip().splitlines()[-1]
+    script.write_text("import math\nfrom sdn_drake.tasks.execution import ExecutionConfig, "
+                      "run_jobs\nif __name__ == '__main__':\n    print(list(run_jobs("
+                      "math.sqrt, [(4.0,)], ExecutionConfig(workers=1))))\n")
+    result = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                            timeout=120, cwd=tmp_path)
+    assert result.returncode == 0 and result.stdout == "[2.0]\n", result.stderr
 
 
 def test_printed_config_is_a_valid_config_file(tmp_path):

@@ -76,6 +76,9 @@ def test_csv_without_time_needs_a_period(tmp_path):
     assert read_csv(path, period=0.02).time[1] == pytest.approx(0.02)
     with pytest.raises(DemonstrationError, match="differs from the period"):
         read_csv(_write(tmp_path, [HEADER] + _rows()), period=0.1)
+    for period in (0.0, -0.05, float("nan")):
+        with pytest.raises(DemonstrationError, match="period must be > 0 s"):
+            read_csv(path, period=period)
 
 
 def test_drake_logs_pair_each_state_with_the_action_applied_after_it():

@@ -20,6 +20,7 @@ import signal
 import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from typing import Callable, Iterable
 
@@ -118,7 +119,22 @@ def _in_order(futures, progress, unit):
         bar.close()
 
 
+_WORKER_DIED = (
+    "a worker process ended before finishing its job (its error, if any, is printed above; "
+    "or it ran out of memory). Worker processes import the Python script that started them "
+    "again, so a script's top-level sdn-drake calls must sit under "
+    "`if __name__ == \"__main__\":` (Python's multiprocessing rule)")
+_IMPORTED_BY_WORKER = (
+    "a worker process, importing the script that started it, reached sdn-drake's jobs again: "
+    "put the script's top-level sdn-drake calls under `if __name__ == \"__main__\":` "
+    "(Python's multiprocessing rule)")
+
+
 def _local_jobs(function, jobs, execution, progress, unit):
+    # A worker importing an unguarded script would run the script's sdn-drake calls again:
+    # stop there (Python's own check in multiprocessing reads the same private flag).
+    if getattr(multiprocessing.current_process(), "_inheriting", False):
+        raise RuntimeError(_IMPORTED_BY_WORKER)
     pool = ProcessPoolExecutor(max_workers=execution.workers,
                                mp_context=multiprocessing.get_context("spawn"),
                                initializer=_init_worker, initargs=(os.getpid(),))
@@ -126,10 +142,12 @@ def _local_jobs(function, jobs, execution, progress, unit):
         futures = [pool.submit(function, *job) for job in jobs]
         for future in _in_order(futures, progress, unit):
             yield future.result()
-    except BaseException:
+    except BaseException as err:
         for process in list(getattr(pool, "_processes", {}).values()):
             process.terminate()
         pool.shutdown(wait=False, cancel_futures=True)
+        if isinstance(err, BrokenProcessPool):
+            raise BrokenProcessPool(_WORKER_DIED) from err
         raise
     pool.shutdown(wait=True)
 
