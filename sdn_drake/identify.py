@@ -6,16 +6,18 @@
     from sdn_drake.config import load_config
     from sdn_drake.laws import PidLawFamily
 
-    demos = sdn_drake.read_demonstrations("log.csv")           # or .npz, from_drake_logs(...)
-    family = load_config(PidLawFamily, "family.yaml")
-    result = sdn_drake.identify(demos, family, modes="auto", out="identified",
-                                plant="my_robot.urdf")
-    result.num_modes, result.laws, result.policy.act(state)
+    if __name__ == "__main__":      # in a script: the fits' worker processes import it again
+        demos = sdn_drake.read_demonstrations("log.csv")       # or .npz, from_drake_logs(...)
+        family = load_config(PidLawFamily, "family.yaml")
+        result = sdn_drake.identify(demos, family, modes="auto", out="identified",
+                                    plant="my_robot.urdf")
+        result.num_modes, result.laws, result.policy.act(state)
 
 The command line is ``sdn-drake identify DEMOS --family FAMILY.yaml [--modes K|auto]
 [--plant MODEL] --out DIR``.
 """
 
+import dataclasses
 import tempfile
 
 from sdn_drake.demonstrations import Demonstrations
@@ -34,8 +36,8 @@ def identify(demos: Demonstrations, family: PidLawFamily, modes="auto", out=None
         out: the output folder (new, or one sdn-drake wrote); None: a new temporary folder.
         plant: a model file of the fully actuated plant (SDF/URDF path or ``package://``
             URL); every mode is then analysed on it.
-        config: an :class:`~sdn_drake.tasks.identify.IdentifyConfig` (``modes`` overrides
-            its ``modes``).
+        config: an :class:`~sdn_drake.tasks.identify.IdentifyConfig` (not changed; ``modes``
+            overrides its ``modes``).
         encoder: what the switch reads (default a state MLP; an ``ImageEncoderSpec`` for
             camera images).
     Returns:
@@ -45,9 +47,7 @@ def identify(demos: Demonstrations, family: PidLawFamily, modes="auto", out=None
     # Imported here: the pipeline needs torch, and ``import sdn_drake`` must stay light.
     from sdn_drake.tasks.identify import IdentifyConfig, run_identify
 
-    config = IdentifyConfig() if config is None else config
-    config.modes = str(modes)
-    config.validate()
+    config = dataclasses.replace(IdentifyConfig() if config is None else config, modes=modes)
     if out is None:
         out = tempfile.mkdtemp(prefix="sdn-drake-identify-")
     return run_identify(demos, family, out, config, plant=plant, encoder=encoder,

@@ -11,8 +11,8 @@ import sdn_drake
 from sdn_drake import Demonstrations, testing_systems
 from sdn_drake.analysis.plant_modes import analyse_plant_modes
 from sdn_drake.cli import main
-from sdn_drake.config import dump_config, load_config
-from sdn_drake.diagrams.plant import load_plant
+from sdn_drake.config import ConfigError, dump_config, load_config
+from sdn_drake.diagrams.plant import PlantModelError, load_plant
 from sdn_drake.features import StateEncoderSpec
 from sdn_drake.laws import PidLawFamily
 from sdn_drake.models.io import save_model
@@ -24,7 +24,7 @@ from sdn_drake.demonstrations import DemonstrationError
 from sdn_drake.models.training import SdnConfig, TrainingData, train_sdn
 from sdn_drake.systems import SdnController
 from sdn_drake.tasks.execution import ExecutionConfig
-from sdn_drake.tasks.identify import IdentifyConfig
+from sdn_drake.tasks.identify import IdentifyConfig, _agreement
 
 
 def _count(k, heldout, bic=0.0):
@@ -211,7 +211,7 @@ def test_auto_finds_five_goals_of_a_tour_that_hands_over_before_arriving(tmp_pat
         assert np.abs(mode["offset_from_reference"]).max() < 1e-6
         assert mode["mode_active_at_equilibrium"] is False
     report = (tmp_path / "out" / "report.md").read_text()
-    assert "## Number of modes: 5" in report and "mode_regions.png" in report
+    assert "## Choosing K: K = 5" in report and "mode_regions.png" in report
 
 
 @pytest.mark.slow
@@ -306,3 +306,43 @@ def test_torque_mode_settles_where_gravity_balances_its_law(tmp_path):
         assert mode["verdict"] == "asymptotically stable"
         offsets.append(mode["offset_from_reference"][0])
     assert offsets[0] < offsets[1] < -0.01      # the softer law sags more
+
+
+def test_identify_refuses_a_missing_plant_and_a_family_dt_off_the_data_before_fitting(
+        tmp_path):
+    """Both are checked before the first fit, so a typo does not cost the whole run."""
+    rng = np.random.default_rng(0)
+    q, v = rng.uniform(-1, 1, (2, 200, 1))
+    demos = Demonstrations.from_arrays(np.hstack([q, v]), -2 * q - v, 0.05,
+                                       np.repeat(np.arange(4), 50))
+    config = IdentifyConfig.quick(modes=1)
+    with pytest.raises(PlantModelError, match="robot.urdf: no such model file"):
+        sdn_drake.identify(demos, PidLawFamily(), config=config, out=tmp_path / "a",
+                           plant=tmp_path / "robot.urdf")
+    with pytest.raises(DemonstrationError, match=r"sampled every 0.05 s .* dt is 0.1 s"):
+        sdn_drake.identify(demos, PidLawFamily(dt=0.1), config=config, out=tmp_path / "b")
+    assert not any(tmp_path.iterdir())
+
+
+def test_agreement_takes_any_integer_labels_of_the_demonstrator():
+    """Labels -1/+1 (a sign switch) score as 0/1 would: the matching numbers them in order."""
+    class Modes:
+        observation, num_modes = "state", 2
+
+        def mode(self, states):
+            return (states[:, 0] > 0).astype(int)
+    q = np.linspace(-1, 1, 100)[:, None]
+    for labels in ([-1, 1], [0, 1], [7, 3]):
+        demos = Demonstrations.from_arrays(np.hstack([q, q]), q, 0.05, np.zeros(100),
+                                           np.where(q[:, 0] > 0, labels[1], labels[0]))
+        assert _agreement(Modes(), demos) == 1.0
+
+
+def test_mode_count_may_be_a_number_or_text_in_a_config_file(tmp_path):
+    path = tmp_path / "c.yaml"
+    for text, expected in (("modes: 2\n", 2), ("modes: '3'\n", 3), ("modes: auto\n", "auto")):
+        path.write_text(text)
+        assert load_config(IdentifyConfig, path).modes == expected
+    path.write_text("modes: 0\n")
+    with pytest.raises(ConfigError, match="modes must be 'auto' or a whole number"):
+        load_config(IdentifyConfig, path)

@@ -92,7 +92,8 @@ class ModeSelectionConfig:
         if self.epochs < 0:
             raise ValueError("ModeSelectionConfig.epochs must be >= 0 (0: the sdn epochs)")
         if not 0 < self.holdout_fraction < 1:
-            raise ValueError("ModeSelectionConfig.holdout_fraction must be in (0, 1)")
+            raise ValueError(f"ModeSelectionConfig.holdout_fraction must be in (0, 1), got "
+                             f"{self.holdout_fraction}")
         if self.criterion not in CRITERIA:
             raise ValueError(f"ModeSelectionConfig.criterion must be one of {CRITERIA}, got "
                              f"{self.criterion!r}")
@@ -140,6 +141,16 @@ class ModeSelection:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+def checked_mode_count(value) -> str | int:
+    """A config's ``modes``: "auto", or a whole number >= 1 (given as a number or as text)
+    returned as an int; ValueError otherwise."""
+    text = "" if isinstance(value, bool) or not isinstance(value, (str, int)) \
+        else str(value).strip()
+    if text != "auto" and not (text.isdigit() and int(text) >= 1):
+        raise ValueError(f"modes must be 'auto' or a whole number >= 1, got {value!r}")
+    return text if text == "auto" else int(text)
 
 
 def split_episodes(demos: Demonstrations, fraction: float, seed: int, splits: int = 1,

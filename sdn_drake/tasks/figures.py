@@ -404,8 +404,9 @@ def mode_sequence_figure(path, modes, num_modes: int, demos, episodes: int = 4):
         ax.scatter(t, np.full(len(t), high), c=modes[rows], cmap=cmap, vmin=-0.5, vmax=k - 0.5,
                    marker="s", s=12)
         if demos.teacher_mode is not None:
-            ax.scatter(t, np.full(len(t), low), c=demos.teacher_mode[rows], cmap="Greys",
-                       vmin=-1, vmax=int(demos.teacher_mode.max()) + 1, marker="s", s=12)
+            ranks = np.unique(demos.teacher_mode, return_inverse=True)[1]  # any integers
+            ax.scatter(t, np.full(len(t), low), c=ranks[rows], cmap="Greys",
+                       vmin=-1, vmax=int(ranks.max()) + 1, marker="s", s=12)
         ax.set_title(f"episode {e}: identified mode (top strip)"
                      + (", demonstrator's mode (bottom strip, grey)"
                         if demos.teacher_mode is not None else ""), fontsize=9)

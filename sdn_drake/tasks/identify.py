@@ -21,13 +21,14 @@ from tqdm import tqdm
 from sdn_drake.analysis.plant_modes import analyse_plant_modes
 from sdn_drake.config import config_to_dict
 from sdn_drake.demonstrations import DemonstrationError, Demonstrations
+from sdn_drake.diagrams.plant import load_plant
 from sdn_drake.evaluation import mode_agreement
 from sdn_drake.features import StateEncoderSpec
 from sdn_drake.files import atomic_output_dir, write_json, write_text
 from sdn_drake.laws import PARAMETER_NAMES, PidLawFamily
 from sdn_drake.models.io import save_model
-from sdn_drake.models.selection import (ModeSelection, ModeSelectionConfig, drop_unused_modes,
-                                        select_num_modes)
+from sdn_drake.models.selection import (ModeSelection, ModeSelectionConfig, checked_mode_count,
+                                        drop_unused_modes, select_num_modes)
 from sdn_drake.models.training import (SdnConfig, TrainingData, mean_negative_log_likelihood,
                                        train_sdn)
 from sdn_drake.policy import Policy
@@ -40,13 +41,13 @@ from sdn_drake.tasks.execution import ExecutionConfig, run_jobs
 class IdentifyConfig:
     """Everything ``sdn-drake identify`` does; the same config and seed give the same numbers.
 
-    ``modes`` is "auto" (choose K, see ``selection``) or a whole number of modes as text.
+    ``modes`` is "auto" (choose K, see ``selection``) or a whole number of modes.
     ``restarts`` is the number of final fits (seeds ``seed``...), the one of lowest marginal
     NLL kept.
     """
 
     seed: int = 0
-    modes: str = "auto"
+    modes: str | int = "auto"
     restarts: int = 5
     encoder: StateEncoderSpec = field(default_factory=StateEncoderSpec)
     sdn: SdnConfig = field(default_factory=lambda: SdnConfig(epochs=150))
@@ -58,10 +59,7 @@ class IdentifyConfig:
         self.validate()
 
     def validate(self):
-        self.modes = str(self.modes).strip()
-        if self.modes != "auto" and not (self.modes.isdigit() and int(self.modes) >= 1):
-            raise ValueError(f"modes must be 'auto' or a whole number >= 1, got "
-                             f"{self.modes!r}")
+        self.modes = checked_mode_count(self.modes)
         if self.restarts < 1:
             raise ValueError(f"restarts must be >= 1, got {self.restarts}")
         if self.seed < 0:
@@ -195,6 +193,19 @@ def fit_stage(demos, family, encoder, config: IdentifyConfig, num_modes: int,
     return rows
 
 
+def check_sample_period(demos: Demonstrations, family: PidLawFamily):
+    """DemonstrationError unless the demonstrations' sample period (the median step within
+    episodes, s) is the law family's ``dt`` to 1 %: the controllers run the law every ``dt``."""
+    same = demos.episode[1:] == demos.episode[:-1]
+    if not same.any():
+        return
+    step = float(np.median(np.diff(demos.time)[same]))
+    if abs(step - family.dt) > 0.01 * family.dt:
+        raise DemonstrationError(f"the demonstrations are sampled every {step:.6g} s (median "
+                                 f"step within episodes) but the law family's dt is "
+                                 f"{family.dt} s; set dt in the family to the control period")
+
+
 def _observations(policy: Policy, demos: Demonstrations):
     return demos.states if policy.observation == "state" else demos.images
 
@@ -202,8 +213,9 @@ def _observations(policy: Policy, demos: Demonstrations):
 def _agreement(policy: Policy, demos: Demonstrations) -> float:
     """Mode agreement with the demonstrator under the best matching (evaluation only)."""
     predicted = np.asarray(policy.mode(_observations(policy, demos)))
-    num_true = int(demos.teacher_mode.max()) + 1
-    return mode_agreement(predicted, demos.teacher_mode, policy.num_modes, num_true)
+    # the demonstrator's labels may be any integers (-1/+1, say): numbered 0.. in order
+    labels, truth = np.unique(demos.teacher_mode, return_inverse=True)
+    return mode_agreement(predicted, truth, policy.num_modes, len(labels))
 
 
 def laws_stage(policy: Policy, demos: Demonstrations) -> list[Law]:
@@ -284,6 +296,9 @@ def run_identify(demos: Demonstrations, family: PidLawFamily, out,
     if demos.num_joints != family.num_joints:
         raise DemonstrationError(f"demonstrations have {demos.num_joints} joints, the law "
                                  f"family {family.num_joints}")
+    check_sample_period(demos, family)
+    if plant is not None:
+        load_plant(plant, family)       # a wrong model file is refused before any fitting
     started = time.perf_counter()
     timings = {}
     with atomic_output_dir(out, inputs=inputs, force=force) as work:
@@ -348,8 +363,12 @@ def identify_report(result: IdentifyResult, family: PidLawFamily, figure_names) 
                      f"| {_numbers(law.reference)} | {_numbers(law.noise)} |")
     if result.selection is not None:
         s = result.selection
-        lines += ["", f"## Number of modes: {s['chosen']} (criterion: {s['criterion']}, "
-                  f"tolerance {s['tolerance']} nats/sample)", "",
+        dropped = ([f"The final fits at K = {s['chosen']} left "
+                    f"{s['chosen'] - result.num_modes} mode(s) unused (under "
+                    f"min_usage of the samples); the laws above are the {result.num_modes} "
+                    "used.", ""] if result.num_modes != s["chosen"] else [])
+        lines += ["", f"## Choosing K: K = {s['chosen']} (criterion: {s['criterion']}, "
+                  f"tolerance {s['tolerance']} nats/sample)", "", *dropped,
                   f"{s['heldout_samples']} samples ({len(s['heldout_episodes'])} whole "
                   f"episodes, or pieces of one, in {s['splits']} disjoint held-out set(s)) "
                   "held out; each K scored by the best restart of each set by training NLL, "

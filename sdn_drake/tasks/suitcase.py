@@ -40,7 +40,8 @@ from sdn_drake.features import ImageEncoderSpec
 from sdn_drake.files import atomic_output_dir, write_json, write_text
 from sdn_drake.laws import PidLawFamily
 from sdn_drake.models.io import package_version, save_model
-from sdn_drake.models.selection import ModeSelection, ModeSelectionConfig, select_num_modes
+from sdn_drake.models.selection import (ModeSelection, ModeSelectionConfig, checked_mode_count,
+                                        select_num_modes)
 from sdn_drake.models.switching import TemperatureSchedule
 from sdn_drake.models.training import BaselineConfig, SdnConfig
 from sdn_drake.policy import Policy
@@ -248,13 +249,7 @@ class SuitcasePipelineConfig:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if not self.duration > 0:
             raise ValueError(f"duration must be > 0 s, got {self.duration}")
-        if isinstance(self.modes, bool) or not isinstance(self.modes, (str, int)):
-            raise ValueError(f"modes must be 'auto' or a whole number >= 1, got {self.modes!r}")
-        text = str(self.modes).strip()
-        if text != "auto" and not (text.isdigit() and int(text) >= 1):
-            raise ValueError(f"modes must be 'auto' or a whole number >= 1, got "
-                             f"{self.modes!r}")
-        self.modes = text if text == "auto" else int(text)
+        self.modes = checked_mode_count(self.modes)
         if not isinstance(self.selection, ModeSelectionConfig):
             raise ValueError(f"selection must be a ModeSelectionConfig, got "
                              f"{type(self.selection).__name__}")
