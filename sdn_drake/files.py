@@ -178,7 +178,8 @@ def read_npz(path, error: type[Exception], what: str, max_bytes: int = 2 ** 31) 
     """
     path = Path(path)
     if not path.is_file():
-        raise error(f"{path}: no such {what} file")
+        raise error(f"{path}: " + (f"is a folder, not a {what} file" if path.is_dir() else
+                                   f"no such {what} file"))
     try:
         with zipfile.ZipFile(path) as archive:
             total = sum(info.file_size for info in archive.infolist())

@@ -154,8 +154,10 @@ class Policy:
         batch = image[None] if image.ndim == 3 else image
         if image.dtype != np.uint8 or batch.ndim != 4 or batch.shape[1:3] != (size, size) \
                 or batch.shape[3] not in (3, 4):
+            hint = ("; this checkpoint's switch reads a camera image, not a state"
+                    if image.ndim <= 2 else "")
             raise ValueError(f"image must be uint8 ({size}, {size}, 3 or 4) RGB(A), or a batch "
-                             f"of them, got {image.dtype} of shape {image.shape}")
+                             f"of them, got {image.dtype} of shape {image.shape}{hint}")
         return batch[..., :3]
 
     def _encode(self, observation, checked: bool = False):

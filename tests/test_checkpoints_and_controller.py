@@ -382,3 +382,34 @@ def test_bad_switch_settings_are_named(small_models, tmp_path):
         sdn_drake.load(tmp_path / "law_fc.npz").mode_and_law_parameters(
             states[0], gumbel=np.zeros(1))
     controller_for(tmp_path / "law_fc.npz", switch="sample")   # nothing to draw: accepted
+
+
+def test_draw_stream_is_set_in_the_controllers_context_never_another_systems(small_models):
+    """A diagram's root context reaches the controller's own parameter; a plant's context is
+    refused (it used to overwrite the plant's parameter 0, the pendulum's mass)."""
+    _, _, paths = small_models
+    loop = PendulumClosedLoop(SdnController(paths["sdn"], switch="sample"))
+    root = loop.diagram.CreateDefaultContext()
+    controller, plant = loop.controller, loop.plant
+    controller.set_draw_stream(root, 7)
+    assert controller.GetMyContextFromRoot(root).get_numeric_parameter(0).GetAtIndex(0) == 7
+    mine = controller.GetMyMutableContextFromRoot(root)
+    controller.set_draw_stream(mine, 4)
+    assert mine.get_numeric_parameter(0).GetAtIndex(0) == 4
+    mass = plant.get_parameters(plant.GetMyContextFromRoot(root)).mass()
+    with pytest.raises(ValueError, match="this controller's context or the root context"):
+        controller.set_draw_stream(plant.GetMyMutableContextFromRoot(root), 5)
+    assert plant.get_parameters(plant.GetMyContextFromRoot(root)).mass() == mass
+
+
+def test_an_image_checkpoint_is_refused_by_the_state_loop_and_named_by_policy(tmp_path):
+    from sdn_drake.features import ImageEncoderSpec
+    from sdn_drake.models.networks import SwitchingDensityNetwork
+    path = tmp_path / "image_sdn.npz"
+    save_model(SwitchingDensityNetwork(ImageEncoderSpec(), GYM_PENDULUM.law_family(), 2), path)
+    with pytest.raises(ValueError, match="reads a camera image .* no camera"):
+        PendulumClosedLoop(SdnController(path))
+    with pytest.raises(ValueError, match="reads a camera image, not a state"):
+        sdn_drake.load(path).mode(np.zeros(2))
+    with pytest.raises(CheckpointError, match="is a folder, not a checkpoint file"):
+        sdn_drake.load(tmp_path)

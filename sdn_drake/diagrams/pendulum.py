@@ -60,6 +60,10 @@ class PendulumClosedLoop:
     """
 
     def __init__(self, controller, spec: PendulumSpec = GYM_PENDULUM, noise_seed: int = 0):
+        if controller.HasInputPort("image"):
+            raise ValueError(f"{controller.get_name()}: its switch reads a camera image (an "
+                             "image checkpoint), and this pendulum loop has no camera; use a "
+                             "state-input checkpoint")
         self.spec = spec
         builder = DiagramBuilder()
         self.plant = builder.AddSystem(PendulumPlant())

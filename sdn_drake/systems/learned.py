@@ -150,12 +150,22 @@ class LawPolicyController(SampledLawController):
                 "image", AbstractValue.Make(ImageRgba8U(size, size)))
 
     def set_draw_stream(self, context, stream: int):
-        """Sets the stream of the mode draws in ``context`` (this system's context): a whole
-        number >= 0, e.g. the episode's index, so that episodes draw independently."""
+        """Sets the stream of the mode draws in ``context`` (this system's context, or the
+        root context of a diagram holding it): a whole number >= 0, e.g. the episode's index,
+        so that episodes draw independently."""
         if isinstance(stream, bool) or not isinstance(stream, (int, np.integer)) \
                 or not 0 <= stream < 2 ** 52:
             raise ValueError(f"stream must be a whole number in [0, 2**52), got {stream!r}")
-        context.get_mutable_numeric_parameter(self._draw_stream).SetAtIndex(0, float(stream))
+        try:                        # never another system's parameter 0 (a plant's mass, say)
+            self.ValidateContext(context)
+            mine = context
+        except RuntimeError:
+            try:
+                mine = self.GetMyMutableContextFromRoot(context)
+            except RuntimeError as err:
+                raise ValueError("set_draw_stream needs this controller's context or the root "
+                                 "context of its diagram, not another system's") from err
+        mine.get_mutable_numeric_parameter(self._draw_stream).SetAtIndex(0, float(stream))
 
     def gumbel(self, context) -> np.ndarray | None:
         """The standard Gumbel noise (K,) added to the switch logits at this sample (None for
