@@ -268,7 +268,8 @@ class Policy:
 
     def act(self, state, image=None):
         """(action (n,), mode) for one state (and one image for image models): the
-        plain-Python controller step."""
+        plain-Python controller step. A batch of states (B, 2n) gives (actions (B, n),
+        modes (B,)), as :meth:`action` and :meth:`mode` do."""
         observation = image if self.observation == "image" else state
         return self.action(state, image), self.mode(observation)
 
