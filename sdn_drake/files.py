@@ -91,6 +91,13 @@ def remove_stale_partials(out: Path):
                 shutil.rmtree(leftover, ignore_errors=True)
 
 
+def mark_output_folder(folder: Path):
+    """Leaves the marker that lets a later sdn-drake run write ``folder`` again."""
+    if not (folder / MARKER).is_file():
+        write_text(folder / MARKER, "written by sdn-drake; a later run may replace this "
+                                    "folder or add to it\n")
+
+
 def check_output_folder(out, inputs: Iterable = (), force: bool | None = False) -> Path:
     """Returns ``out`` as a Path if sdn-drake may (re)write it, else raises OutputFolderError.
 
@@ -146,7 +153,7 @@ def atomic_output_dir(out, inputs: Iterable = (), force: bool = False):
     old = None
     try:
         os.chmod(tmp, _user_folder_mode())
-        (tmp / MARKER).write_text("written by sdn-drake; a later run may replace this folder\n")
+        mark_output_folder(tmp)
         yield tmp
         try:
             if out.exists():

@@ -27,7 +27,7 @@ from sdn_drake.config import config_from_dict
 from sdn_drake.demonstrations import Demonstrations
 from sdn_drake.diagrams.inspection import DEFAULT_INSPECTION
 from sdn_drake.features import ImageEncoderSpec
-from sdn_drake.files import MARKER, check_output_folder, write_json, write_text
+from sdn_drake.files import check_output_folder, mark_output_folder, write_json, write_text
 from sdn_drake.laws import PidLawFamily
 from sdn_drake.models.switching import TemperatureSchedule
 from sdn_drake.models.training import TrainingData, predict_modes, train_sdn
@@ -114,8 +114,7 @@ def run_inspection_sweep(out, repeats: int = 10, execution: ExecutionConfig | No
         check_output_folder(out, force=None)          # the marker): else never a user's folder
     runs = out / "runs"
     runs.mkdir(parents=True, exist_ok=True)
-    if not (out / MARKER).is_file():
-        write_text(out / MARKER, "written by sdn-drake; a later run may add to this folder\n")
+    mark_output_folder(out)
     if data_path is None:
         data_path = out / "inspection_demonstrations.npz"
         if not data_path.is_file():
