@@ -174,7 +174,7 @@ def _execution(args, execution: ExecutionConfig) -> ExecutionConfig:
         if getattr(args, option) is not None:
             setattr(execution, option, getattr(args, option))
     try:
-        execution.validate()
+        execution.check()
     except ValueError as err:
         raise ConfigError(f"execution: {err}") from err
     return execution
@@ -194,7 +194,7 @@ def _pipeline_config(config_class, args):
     for option, name in (("seed", "seed"), ("seeds", "num_seeds")):
         if getattr(args, option) is not None:
             setattr(config, name, getattr(args, option))
-    config.validate()
+    config.check()
     _execution(args, config.execution)
     return config
 
@@ -209,7 +209,7 @@ def _identify(args):
         if getattr(args, option) is not None:
             setattr(config, name, getattr(args, option))
     try:
-        config.validate()
+        config.check()
     except ValueError as err:
         raise ConfigError(f"--modes/--config: {err}") from err
     _execution(args, config.execution)

@@ -3,8 +3,9 @@
 Every config in sdn-drake (law families, encoders, training settings, pipeline settings) is a
 plain (mutable) dataclass with ``list`` rather than ``tuple`` fields, so that
 ``pydrake.common.yaml.yaml_load_typed`` / ``yaml_dump_typed`` read and write it field by field,
-rejecting unknown fields and values of the wrong type. A config class may define ``validate()``;
-it runs (on every nested config too) after every load, so a loaded config is checked exactly as a constructed one.
+rejecting unknown fields and values of the wrong type. A config class derives from
+:class:`~sdn_drake.checks.Checked`; its checks run (on every nested config too) after every
+load, so a loaded config is checked exactly as a constructed one.
 Checkpoints store the same configs as JSON (``dataclasses.asdict``), read back with
 :func:`config_from_dict`.
 """
@@ -28,15 +29,16 @@ class ConfigError(ValueError):
 
 
 def _checked(config, source: str):
-    """Runs ``validate()`` on every nested config, innermost first."""
+    """Checks every nested config, innermost first (its field types and ``validate()``, see
+    :class:`~sdn_drake.checks.Checked`)."""
     for item in dataclasses.fields(config):
         value = getattr(config, item.name)
         if dataclasses.is_dataclass(value):
             _checked(value, f"{source}: {item.name}")
-    validate = getattr(config, "validate", None)
-    if validate is not None:
+    check = getattr(config, "check", None) or getattr(config, "validate", None)
+    if check is not None:
         try:
-            validate()
+            check()
         except ValueError as err:
             raise ConfigError(f"{source}: {err}") from err
     return config
@@ -162,11 +164,3 @@ def overlay_changes(config, base, changed):
             setattr(config, item.name, new)
     return config
 
-
-def check_seed_and_counts(config, *names: str):
-    """ValueError unless ``config.seed`` >= 0 and every named count is >= 1."""
-    if config.seed < 0:
-        raise ValueError(f"seed must be >= 0, got {config.seed}")
-    for name in names:
-        if getattr(config, name) < 1:
-            raise ValueError(f"{name} must be >= 1, got {getattr(config, name)}")

@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sdn_drake.checks import Checked, at_least, require
+
 
 def _periodic_mask(periodic, num_joints: int) -> np.ndarray:
     mask = np.asarray(periodic, dtype=bool)
@@ -74,7 +76,7 @@ def quadratic_terms(z):
 
 
 @dataclass
-class StateEncoderSpec:
+class StateEncoderSpec(Checked):
     """A ReLU MLP on standardised state features (``hidden``: the hidden layer widths).
 
     With ``quadratic`` the MLP reads the standardised features and their pairwise products
@@ -88,12 +90,7 @@ class StateEncoderSpec:
     type = "state"
 
     def validate(self):
-        if any(isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in self.hidden):
-            raise ValueError(f"StateEncoderSpec.hidden must be positive widths, got "
-                             f"{self.hidden!r}")
-        if not isinstance(self.quadratic, bool):
-            raise ValueError(f"StateEncoderSpec.quadratic must be true or false, got "
-                             f"{self.quadratic!r}")
+        require(self, all(h >= 1 for h in self.hidden), "hidden", "positive widths")
 
     def input_dim(self, num_joints: int, periodic) -> int:
         """Width of what the MLP reads: the state features, and their products if
@@ -101,13 +98,9 @@ class StateEncoderSpec:
         d = feature_dim(num_joints, periodic)
         return d + d * (d + 1) // 2 if self.quadratic else d
 
-    def __post_init__(self):
-        self.hidden = list(self.hidden)
-        self.validate()
-
 
 @dataclass
-class ImageEncoderSpec:
+class ImageEncoderSpec(Checked):
     """A small CNN: conv layers (``channels``, ``kernels``, ``strides``), then ``dense`` units."""
 
     image_size: int = 64
@@ -124,16 +117,8 @@ class ImageEncoderSpec:
             raise ValueError("ImageEncoderSpec.channels, kernels and strides must be non-empty "
                              "lists of the same length")
         for name in ("channels", "kernels", "strides"):
-            if any(int(x) < 1 for x in getattr(self, name)):
-                raise ValueError(f"ImageEncoderSpec.{name} must be positive, got "
-                                 f"{getattr(self, name)!r}")
-        if self.image_size < 1 or self.dense < 1:
-            raise ValueError("ImageEncoderSpec.image_size and dense must be >= 1")
-
-    def __post_init__(self):
-        self.channels, self.kernels, self.strides = (list(self.channels), list(self.kernels),
-                                                     list(self.strides))
-        self.validate()
+            require(self, all(x >= 1 for x in getattr(self, name)), name, "positive")
+        at_least(self, 1, "image_size", "dense")
 
     def conv_output_size(self) -> int:
         size = self.image_size

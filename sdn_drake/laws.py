@@ -31,9 +31,11 @@ from typing import Mapping
 
 import numpy as np
 
+from sdn_drake.checks import Checked, at_least, one_of, positive, require
+
 PARAMETER_NAMES = ("kp", "kd", "ki", "reference", "log_noise")
-ACTUATIONS = ("torque", "acceleration")
 """The law's parameters, each a vector of ``num_joints`` numbers, in packing order."""
+ACTUATIONS = ("torque", "acceleration")
 
 _SATURATION_TOLERANCE = 1e-6
 
@@ -44,7 +46,7 @@ def wrap_angle(angle):
 
 
 @dataclass
-class PidLawFamily:
+class PidLawFamily(Checked):
     """Which PID parameters are learned per mode and the fixed values of the others.
 
     A typed config (see :mod:`sdn_drake.config`): it reads from and writes to YAML, and
@@ -81,26 +83,14 @@ class PidLawFamily:
     action_limits: list[float | None] = field(default_factory=list)
     actuation: str = "torque"
 
-    def __post_init__(self):
-        self.validate()
-
     def validate(self):
-        """Checks the fields and puts them in canonical form; ValueError naming the field."""
-        if isinstance(self.num_joints, bool) or not isinstance(self.num_joints, int) \
-                or self.num_joints < 1:
-            raise ValueError(f"PidLawFamily.num_joints must be an integer >= 1, got "
-                             f"{self.num_joints!r}")
-        if isinstance(self.learned, str) or not all(isinstance(n, str) for n in self.learned):
-            raise ValueError(f"PidLawFamily.learned must be a list of names, got "
-                             f"{self.learned!r}")
+        """Checks the fields' values and puts them in canonical form; ValueError naming the
+        field (their types are checked on construction, see :class:`~sdn_drake.checks.Checked`)."""
+        at_least(self, 1, "num_joints")
         unknown = set(self.learned) - set(PARAMETER_NAMES)
-        if unknown:
-            raise ValueError(f"PidLawFamily.learned has unknown names {sorted(unknown)}; "
-                             f"expected a subset of {PARAMETER_NAMES}")
+        require(self, not unknown, "learned", f"a subset of {list(PARAMETER_NAMES)} "
+                f"(unknown: {sorted(unknown)})")
         self.learned = [n for n in PARAMETER_NAMES if n in self.learned]
-        if not isinstance(self.fixed, Mapping):
-            raise ValueError(f"PidLawFamily.fixed must map names to values, got "
-                             f"{type(self.fixed).__name__}")
         fixed = {}
         for name, value in dict(self.fixed).items():
             if name not in PARAMETER_NAMES:
@@ -116,28 +106,17 @@ class PidLawFamily:
                 raise ValueError(f"PidLawFamily.fixed[{name!r}] must be finite, got {value!r}")
             fixed[name] = [float(x) for x in value]
         self.fixed = fixed
-        if self.action_limit is not None and not self.action_limit > 0:
-            raise ValueError(f"PidLawFamily.action_limit must be > 0, got {self.action_limit}")
-        self._check_per_joint()
-        if self.actuation not in ACTUATIONS:
-            raise ValueError(f"PidLawFamily.actuation must be one of {ACTUATIONS}, got "
-                             f"{self.actuation!r}")
-        if self.integral_window < 0:
-            raise ValueError("PidLawFamily.integral_window must be >= 0")
+        if self.action_limit is not None:
+            positive(self, "action_limit")
+        one_of(self, "actuation", ACTUATIONS)
+        at_least(self, 0, "integral_window")
         if ("ki" in self.learned or "ki" in self.fixed) and self.integral_window == 0:
             raise ValueError("PidLawFamily: a ki term needs integral_window >= 1")
-        if not self.dt > 0:
-            raise ValueError(f"PidLawFamily.dt must be > 0, got {self.dt}")
-
-    def _check_per_joint(self):
+        positive(self, "dt", unit="s")
         n = self.num_joints
-        self.wrap_joints = list(self.wrap_joints)
-        self.action_limits = list(self.action_limits)
         if self.wrap_joints:
-            if len(self.wrap_joints) != n or not all(isinstance(w, bool)
-                                                     for w in self.wrap_joints):
-                raise ValueError(f"PidLawFamily.wrap_joints must be {n} booleans (one per "
-                                 f"joint) or empty, got {self.wrap_joints!r}")
+            require(self, len(self.wrap_joints) == n, "wrap_joints",
+                    f"{n} booleans (one per joint) or empty")
             if self.wrap_error and not all(self.wrap_joints):
                 raise ValueError("PidLawFamily: wrap_error is true but wrap_joints leaves some "
                                  "joints unwrapped; give one of the two")
@@ -145,12 +124,10 @@ class PidLawFamily:
             if self.action_limit is not None:
                 raise ValueError("PidLawFamily: give action_limit (every joint) or "
                                  "action_limits (per joint), not both")
-            if len(self.action_limits) != n:
-                raise ValueError(f"PidLawFamily.action_limits must have {n} entries (a limit "
-                                 f"or null per joint), got {self.action_limits!r}")
+            require(self, len(self.action_limits) == n, "action_limits",
+                    f"{n} entries (a limit or null per joint)")
             for j, limit in enumerate(self.action_limits):
-                if limit is not None and not (isinstance(limit, (int, float))
-                                              and math.isfinite(limit) and limit > 0):
+                if limit is not None and not (math.isfinite(limit) and limit > 0):
                     raise ValueError(f"PidLawFamily.action_limits[{j}] must be > 0 or null, "
                                      f"got {limit!r}")
             self.action_limits = [None if x is None else float(x) for x in self.action_limits]

@@ -31,9 +31,9 @@ def test_bad_execution_settings_name_the_field(capsys):
     with pytest.raises(ValueError, match=r"executor must be one of \['local', 'ray'\], got "
                                          r"'rya'"):
         ExecutionConfig(executor="rya")
-    with pytest.raises(ConfigError, match=r"cfg.yaml: execution: executor must be one of"):
+    with pytest.raises(ConfigError, match=r"cfg.yaml: execution: ExecutionConfig.executor must be one of"):
         config_from_yaml(PendulumPipelineConfig, "execution: {executor: rya}", "cfg.yaml")
-    with pytest.raises(ConfigError, match=r"execution: workers must be >= 1"):
+    with pytest.raises(ConfigError, match=r"execution: ExecutionConfig.workers must be >= 1"):
         config_from_yaml(PendulumPipelineConfig, "execution: {workers: 0}", "cfg.yaml")
     with pytest.raises(ValueError, match=r"ray_address 'h:1' is only used with executor 'ray' "
                                          r"\(--executor ray\)"):

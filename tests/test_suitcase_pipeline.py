@@ -242,7 +242,7 @@ def test_suitcase_config_rejects_bad_values():
         SuitcasePipelineConfig(under_lip_demonstrations=-1)
     with pytest.raises(ValueError, match=r"switch_distance must be \[low, high\]"):
         SuitcasePipelineConfig(switch_distance=[0.1])
-    with pytest.raises(ValueError, match=r"switch_distance must be \[low, high\]"):
+    with pytest.raises(ValueError, match=r"switch_distance must be a list \(a number each\)"):
         SuitcasePipelineConfig(switch_distance=0.1)
     with pytest.raises(ValueError, match="DemonstrationNoise.switch_distance"):
         SuitcasePipelineConfig(switch_distance=[0.3, 0.15])
@@ -257,9 +257,9 @@ def test_suitcase_config_rejects_bad_values():
         SuitcasePipelineConfig(selection={"max_modes": 3})
     with pytest.raises(ValueError, match="keep_demonstrations must be one of"):
         SuitcasePipelineConfig(keep_demonstrations="best")
-    with pytest.raises(ValueError, match="corrections.rounds must be >= 0"):
+    with pytest.raises(ValueError, match="CorrectionConfig.rounds must be >= 0"):
         SuitcasePipelineConfig(corrections=CorrectionConfig(rounds=-1))
-    with pytest.raises(ValueError, match="corrections.postures must be >= 1"):
+    with pytest.raises(ValueError, match="CorrectionConfig.postures must be >= 1"):
         CorrectionConfig(postures=0)
     with pytest.raises(ValueError, match="corrections must be a CorrectionConfig"):
         SuitcasePipelineConfig(corrections={"rounds": 2})

@@ -62,6 +62,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import AffineSystem, Linearize
 
+from sdn_drake.checks import Checked, at_least, one_of, positive, require
 from sdn_drake.diagrams.pendulum import set_pendulum_parameters
 from sdn_drake.pendulum import GYM_PENDULUM, PendulumSpec
 
@@ -76,7 +77,7 @@ class CertificationFailed(RuntimeError):
 
 
 @dataclass(frozen=True)
-class SaturatedCertificateOptions:
+class SaturatedCertificateOptions(Checked):
     """Settings of the SOS search.
 
     Attributes:
@@ -100,15 +101,14 @@ class SaturatedCertificateOptions:
     target_samples: int = 400
     multiplier_degree: int = 4
 
-    def __post_init__(self):
-        if self.lyapunov_degree not in (4, 6, 8):
-            raise ValueError(f"lyapunov_degree must be 4, 6 or 8, got {self.lyapunov_degree}")
-        if self.taylor_order not in (3, 5):
-            raise ValueError(f"taylor_order must be 3 or 5, got {self.taylor_order}")
-        if not 0.0 < self.angle_bound < math.pi:
-            raise ValueError(f"angle_bound must be in (0, pi) rad, got {self.angle_bound}")
-        if self.iterations < 1:
-            raise ValueError(f"iterations must be >= 1, got {self.iterations}")
+    def validate(self):
+        one_of(self, "lyapunov_degree", (4, 6, 8))
+        one_of(self, "taylor_order", (3, 5))
+        require(self, 0.0 < self.angle_bound < math.pi, "angle_bound", "in (0, pi) rad")
+        at_least(self, 1, "iterations", "target_samples")
+        positive(self, "tolerance", "positivity")
+        require(self, self.multiplier_degree >= 0 and self.multiplier_degree % 2 == 0,
+                "multiplier_degree", "even and >= 0")
 
     @property
     def sector(self) -> float:

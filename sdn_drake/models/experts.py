@@ -45,6 +45,7 @@ from dataclasses import dataclass
 
 import torch
 
+from sdn_drake.checks import Checked, at_least, non_negative, positive
 from sdn_drake.demonstrations import Demonstrations
 from sdn_drake.features import StateEncoderSpec
 from sdn_drake.laws import PidLawFamily
@@ -54,7 +55,7 @@ from sdn_drake.models.training import TrainingData, mean_negative_log_likelihood
 
 
 @dataclass
-class MixtureOfExpertsConfig:
+class MixtureOfExpertsConfig(Checked):
     """Hyper-parameters of the mixture of experts and its EM fit.
 
     Attributes:
@@ -90,26 +91,11 @@ class MixtureOfExpertsConfig:
     init_neighbours: int = 200
     init_candidates: int = 24
 
-    def __post_init__(self):
-        self.validate()
-
     def validate(self):
-        for name in ("num_modes", "iterations", "expert_steps", "gate_steps"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"MixtureOfExpertsConfig.{name} must be an integer >= 1, got "
-                                 f"{value!r}")
-        if not self.tolerance > 0:
-            raise ValueError(f"MixtureOfExpertsConfig.tolerance must be > 0, got "
-                             f"{self.tolerance!r}")
-        if not self.gate_l2 >= 0:
-            raise ValueError(f"MixtureOfExpertsConfig.gate_l2 must be >= 0, got "
-                             f"{self.gate_l2!r}")
-        for name in ("quadratic_gate", "censored"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"MixtureOfExpertsConfig.{name} must be true or false, got "
-                                 f"{getattr(self, name)!r}")
-        check_settings(self, "MixtureOfExpertsConfig")
+        at_least(self, 1, "num_modes", "iterations", "expert_steps", "gate_steps")
+        positive(self, "tolerance")
+        non_negative(self, "gate_l2")
+        check_settings(self)
 
     def gate_spec(self) -> StateEncoderSpec:
         """The encoder spec of the gate: log-linear (no hidden layer), quadratic or not."""

@@ -19,6 +19,7 @@ import math
 
 import torch
 
+from sdn_drake.checks import at_least, one_of, positive, require
 from sdn_drake.features import state_features
 from sdn_drake.laws import PidLawFamily, wrap_angle
 from sdn_drake.models.encoders import standardisation
@@ -26,21 +27,17 @@ from sdn_drake.models.encoders import standardisation
 STRATEGIES = ("auto", "local_fit", "implied_goals", "random")
 
 
-def check_settings(settings, owner: str):
-    """ValueError naming ``owner`` (the config class) and the field unless ``settings``' start
-    fields are valid: ``init`` one of :data:`STRATEGIES`, ``init_gain_std`` and ``init_noise``
-    > 0, ``init_neighbours`` a whole number >= 2 and ``init_candidates`` one >= ``num_modes``."""
-    if settings.init not in STRATEGIES:
-        raise ValueError(f"{owner}.init must be one of {STRATEGIES}, got {settings.init!r}")
-    for name in ("init_gain_std", "init_noise"):
-        if not getattr(settings, name) > 0:
-            raise ValueError(f"{owner}.{name} must be > 0, got {getattr(settings, name)!r}")
-    for name, least in (("init_neighbours", 2), ("init_candidates", settings.num_modes)):
-        value = getattr(settings, name)
-        if isinstance(value, bool) or not isinstance(value, int) or value < least:
-            raise ValueError(f"{owner}.{name} must be a whole number >= "
-                             f"{'num_modes' if name == 'init_candidates' else least}, got "
-                             f"{value!r}")
+def check_settings(settings):
+    """ValueError naming the config class and the field unless ``settings``' start fields are
+    valid: ``init`` one of :data:`STRATEGIES`, ``init_gain_std`` and ``init_noise`` > 0,
+    ``init_neighbours`` >= 2 and ``init_candidates`` >= ``num_modes``."""
+    one_of(settings, "init", STRATEGIES)
+    positive(settings, "init_gain_std", "init_noise")
+    at_least(settings, 2, "init_neighbours")
+    require(settings, settings.init_candidates >= settings.num_modes, "init_candidates",
+            f">= num_modes ({settings.num_modes})")
+
+
 _GAINS = ("kp", "kd", "ki")
 
 

@@ -39,6 +39,7 @@ from typing import Callable, Iterable
 import numpy as np
 import torch
 
+from sdn_drake.checks import Checked, at_least, non_negative, one_of, require
 from sdn_drake.demonstrations import DemonstrationError, Demonstrations
 from sdn_drake.laws import PidLawFamily
 from sdn_drake.models.networks import SwitchingDensityNetwork
@@ -49,7 +50,7 @@ CRITERIA = ("heldout", "bic", "closed_loop")
 
 
 @dataclass
-class ModeSelectionConfig:
+class ModeSelectionConfig(Checked):
     """How ``modes: auto`` searches K (see the module docstring).
 
     Attributes:
@@ -81,28 +82,15 @@ class ModeSelectionConfig:
     patience: int = 2
     min_usage: float = 0.005
 
-    def __post_init__(self):
-        self.validate()
-
     def validate(self):
-        for name in ("max_modes", "restarts", "splits", "patience"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"ModeSelectionConfig.{name} must be >= 1, got "
-                                 f"{getattr(self, name)}")
-        if self.epochs < 0:
-            raise ValueError("ModeSelectionConfig.epochs must be >= 0 (0: the sdn epochs)")
-        if not 0 < self.holdout_fraction < 1:
-            raise ValueError(f"ModeSelectionConfig.holdout_fraction must be in (0, 1), got "
-                             f"{self.holdout_fraction}")
-        if self.criterion not in CRITERIA:
-            raise ValueError(f"ModeSelectionConfig.criterion must be one of {CRITERIA}, got "
-                             f"{self.criterion!r}")
-        if not 0 <= self.closed_loop_standard_errors < math.inf:
-            raise ValueError(f"ModeSelectionConfig.closed_loop_standard_errors must be finite "
-                             f"and >= 0, got {self.closed_loop_standard_errors}")
-        if not (self.tolerance >= 0 and 0 <= self.min_usage < 1):
-            raise ValueError("ModeSelectionConfig.tolerance must be >= 0 and min_usage in "
-                             "[0, 1)")
+        at_least(self, 1, "max_modes", "restarts", "splits", "patience")
+        require(self, self.epochs >= 0, "epochs", ">= 0 (0: the sdn epochs)")
+        require(self, 0 < self.holdout_fraction < 1, "holdout_fraction", "in (0, 1)")
+        one_of(self, "criterion", CRITERIA)
+        require(self, 0 <= self.closed_loop_standard_errors < math.inf,
+                "closed_loop_standard_errors", "finite and >= 0")
+        non_negative(self, "tolerance")
+        require(self, 0 <= self.min_usage < 1, "min_usage", "in [0, 1)")
 
 
 @dataclass
@@ -143,13 +131,17 @@ class ModeSelection:
         return asdict(self)
 
 
+MODES_FIELD = {"expected": "'auto' or a whole number >= 1"}
+"""The metadata of a config's ``modes`` field (see :mod:`sdn_drake.checks`)."""
+
+
 def checked_mode_count(value) -> str | int:
     """A config's ``modes``: "auto", or a whole number >= 1 (given as a number or as text)
     returned as an int; ValueError otherwise."""
     text = "" if isinstance(value, bool) or not isinstance(value, (str, int)) \
         else str(value).strip()
     if text != "auto" and not (text.isdigit() and int(text) >= 1):
-        raise ValueError(f"modes must be 'auto' or a whole number >= 1, got {value!r}")
+        raise ValueError(f"modes must be {MODES_FIELD['expected']}, got {value!r}")
     return text if text == "auto" else int(text)
 
 

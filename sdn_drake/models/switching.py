@@ -6,9 +6,11 @@ from dataclasses import dataclass
 import torch.nn.functional as F
 from torch import nn
 
+from sdn_drake.checks import Checked, positive, require
+
 
 @dataclass
-class TemperatureSchedule:
+class TemperatureSchedule(Checked):
     """Gumbel-softmax temperature per epoch: exponential decay from ``start`` to ``end``.
 
     With ``anneal=False`` the temperature stays at ``start`` (the ablation's "no annealing").
@@ -18,14 +20,10 @@ class TemperatureSchedule:
     end: float = 0.1
     anneal: bool = True
 
-    def __post_init__(self):
-        self.validate()
-
     def validate(self):
-        if not (self.start > 0 and self.end > 0):
-            raise ValueError(f"temperatures must be > 0, got start={self.start} end={self.end}")
-        if self.anneal and self.end > self.start:
-            raise ValueError("an annealed temperature must not rise: end must be <= start")
+        positive(self, "start", "end")
+        require(self, not self.anneal or self.end <= self.start, "end",
+                f"<= start ({self.start}): an annealed temperature must not rise")
 
     def __call__(self, epoch: int, num_epochs: int) -> float:
         if not self.anneal or num_epochs <= 1:

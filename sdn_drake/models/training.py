@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from sdn_drake.checks import Checked, at_least, non_negative, one_of, positive, require
 from sdn_drake.demonstrations import DemonstrationError, Demonstrations
 from sdn_drake.laws import PidLawFamily, history_sums
 from sdn_drake.models.encoders import StateEncoderSpec
@@ -24,10 +25,11 @@ from sdn_drake.models.networks import (TARGETS, MixtureDensityNetwork, Regressor
 from sdn_drake.models.switching import TemperatureSchedule
 
 BASELINE_KINDS = ("regressor", "mdn")
+RELAXATIONS = ("likelihood", "parameters")
 
 
 @dataclass
-class SdnConfig:
+class SdnConfig(Checked):
     """Hyper-parameters of an SDN and its training.
 
     ``regulariser_weight`` weighs the batch cross-entropy between the mean switch and
@@ -67,31 +69,22 @@ class SdnConfig:
     init_neighbours: int = 200
     init_candidates: int = 24
 
-    def __post_init__(self):
-        self.validate()
-
     def validate(self):
-        for name in ("epochs", "batch_size", "num_modes"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"SdnConfig.{name} must be >= 1, got {getattr(self, name)}")
-        if not self.learning_rate > 0:
-            raise ValueError(f"SdnConfig.learning_rate must be > 0, got {self.learning_rate}")
-        check_settings(self, "SdnConfig")
-        if self.relaxation not in ("likelihood", "parameters"):
-            raise ValueError(f"SdnConfig.relaxation must be 'likelihood' or 'parameters', "
-                             f"got {self.relaxation!r}")
-        if not self.regulariser_weight >= 0:
-            raise ValueError("SdnConfig.regulariser_weight must be >= 0")
+        at_least(self, 1, "epochs", "batch_size", "num_modes")
+        positive(self, "learning_rate")
+        check_settings(self)
+        one_of(self, "relaxation", RELAXATIONS)
+        non_negative(self, "regulariser_weight")
         if self.mode_prior is not None:
             self.mode_prior = [float(p) for p in self.mode_prior]
             prior = np.asarray(self.mode_prior)
-            if len(prior) != self.num_modes or np.any(prior <= 0) or abs(prior.sum() - 1) > 1e-6:
-                raise ValueError(f"SdnConfig.mode_prior must be {self.num_modes} positive "
-                                 f"numbers summing to 1, got {self.mode_prior}")
+            require(self, len(prior) == self.num_modes and bool(np.all(prior > 0))
+                    and abs(prior.sum() - 1) <= 1e-6, "mode_prior",
+                    f"{self.num_modes} positive numbers summing to 1")
 
 
 @dataclass
-class BaselineConfig:
+class BaselineConfig(Checked):
     """Hyper-parameters of the baselines: the regressor (``target="action"``: the paper's FC
     policy, fitted by squared error; ``"law"``: the CNN of the inspection task, by likelihood)
     and the MDN (``num_components`` Gaussians over the action, or sets of law parameters)."""
@@ -103,19 +96,10 @@ class BaselineConfig:
     num_components: int = 3          # MDN only
     target: str = "action"
 
-    def __post_init__(self):
-        self.validate()
-
     def validate(self):
-        for name in ("epochs", "batch_size", "num_components"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"BaselineConfig.{name} must be >= 1, got "
-                                 f"{getattr(self, name)}")
-        if not self.learning_rate > 0:
-            raise ValueError("BaselineConfig.learning_rate must be > 0")
-        if self.target not in TARGETS:
-            raise ValueError(f"BaselineConfig.target must be one of {TARGETS}, got "
-                             f"{self.target!r}")
+        at_least(self, 1, "epochs", "batch_size", "num_components")
+        positive(self, "learning_rate")
+        one_of(self, "target", TARGETS)
 
 
 class TrainingData:

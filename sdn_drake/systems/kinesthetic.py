@@ -31,6 +31,8 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
+from sdn_drake.checks import Checked, non_negative, positive, require
+
 MOVE_UNDER_LIP = 0
 OPEN_LID = 1
 
@@ -74,7 +76,7 @@ class DemonstrationPlan:
 
 
 @dataclass(frozen=True)
-class DemonstrationNoise:
+class DemonstrationNoise(Checked):
     """Per-episode variation of the kinesthetic demonstrations (rad) and their length (s)."""
 
     switch_distance: tuple[float, float] = (0.08, 0.14)  # rad, uniform: "arrived under the lip"
@@ -83,19 +85,12 @@ class DemonstrationNoise:
     goal_noise: float = 0.02                             # rad, Gaussian on the goal
     episode_time: float = 5.0                            # s, each demonstration's length
 
-    def __post_init__(self):
+    def validate(self):
         for name in ("switch_distance", "stiffness_scale"):
             low, high = getattr(self, name)
-            if not 0 < low <= high:
-                raise ValueError(f"DemonstrationNoise.{name} must be (low, high) with "
-                                 f"0 < low <= high, got {(low, high)}")
-        for name in ("via_noise", "goal_noise"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"DemonstrationNoise.{name} must be >= 0 rad, got "
-                                 f"{getattr(self, name)}")
-        if not self.episode_time > 0:
-            raise ValueError(f"DemonstrationNoise.episode_time must be > 0 s, got "
-                             f"{self.episode_time}")
+            require(self, 0 < low <= high, name, "(low, high) with 0 < low <= high")
+        non_negative(self, "via_noise", "goal_noise", unit="rad")
+        positive(self, "episode_time", unit="s")
 
 
 def sample_plan(start, goals, rng: np.random.Generator, kp: float, kd: float,

@@ -5,6 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sdn_drake.checks import Checked, positive, require
 from sdn_drake.laws import wrap_angle
 from sdn_drake.pendulum import GYM_PENDULUM, PendulumSpec
 from sdn_drake.systems.sampled_law_controller import SampledLawController
@@ -15,7 +16,7 @@ MODE_COLOURS = ("#d95f02", "#7570b3", "#1b9e77")   # one colour per mode, in fig
 
 
 @dataclass
-class EnergyTeacherGains:
+class EnergyTeacherGains(Checked):
     """The teacher's three laws on the upright error e = [wrap(theta - pi), theta_dot].
 
     pump:    u = +pump_kd * theta_dot          (positive velocity feedback: injects energy)
@@ -37,6 +38,11 @@ class EnergyTeacherGains:
     balance_kp: float = -10.0   # N·m/rad
     balance_kd: float = -2.0    # N·m·s/rad
     balance_angle: float = 0.6  # rad
+
+    def validate(self):
+        for name in ("pump_kd", "spin_kd", "balance_kp", "balance_kd"):
+            require(self, math.isfinite(getattr(self, name)), name, "finite")
+        positive(self, "balance_angle", unit="rad")
 
     def mode_parameters(self, action_noise: float) -> np.ndarray:
         """(3, 3) packed [kp, kd, log_noise] per mode, in MODE_NAMES order."""

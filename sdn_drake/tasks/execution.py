@@ -26,6 +26,8 @@ from typing import Callable, Iterable
 
 from tqdm import tqdm
 
+from sdn_drake.checks import Checked, at_least, one_of
+
 EXECUTORS = ["local", "ray"]
 
 
@@ -40,7 +42,7 @@ def default_workers() -> int:
 
 
 @dataclass
-class ExecutionConfig:
+class ExecutionConfig(Checked):
     """How jobs run; never changes a number.
 
     ``executor``: "local" (``workers`` spawned processes on this machine) or "ray" (one Ray
@@ -57,14 +59,9 @@ class ExecutionConfig:
     workers: int = field(default_factory=default_workers)
     ray_address: str | None = None
 
-    def __post_init__(self):
-        self.validate()
-
     def validate(self):
-        if self.executor not in EXECUTORS:
-            raise ValueError(f"executor must be one of {EXECUTORS}, got {self.executor!r}")
-        if self.workers < 1:
-            raise ValueError(f"workers must be >= 1, got {self.workers}")
+        one_of(self, "executor", EXECUTORS)
+        at_least(self, 1, "workers")
         if self.ray_address is not None:
             if self.executor != "ray":
                 raise ValueError(f"ray_address {self.ray_address!r} is only used with "

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from sdn_drake.checks import Checked, at_least
 from sdn_drake.analysis.plant_modes import analyse_plant_modes
 from sdn_drake.config import config_to_dict
 from sdn_drake.demonstrations import DemonstrationError, Demonstrations
@@ -27,8 +28,8 @@ from sdn_drake.features import StateEncoderSpec
 from sdn_drake.files import atomic_output_dir, write_json, write_text
 from sdn_drake.laws import PARAMETER_NAMES, PidLawFamily
 from sdn_drake.models.io import save_model
-from sdn_drake.models.selection import (ModeSelection, ModeSelectionConfig, checked_mode_count,
-                                        drop_unused_modes, select_num_modes)
+from sdn_drake.models.selection import (MODES_FIELD, ModeSelection, ModeSelectionConfig,
+                                        checked_mode_count, drop_unused_modes, select_num_modes)
 from sdn_drake.models.training import (SdnConfig, TrainingData, mean_negative_log_likelihood,
                                        train_sdn)
 from sdn_drake.policy import Policy
@@ -38,7 +39,7 @@ from sdn_drake.tasks.execution import ExecutionConfig, run_jobs
 
 
 @dataclass
-class IdentifyConfig:
+class IdentifyConfig(Checked):
     """Everything ``sdn-drake identify`` does; the same config and seed give the same numbers.
 
     ``modes`` is "auto" (choose K, see ``selection``) or a whole number of modes.
@@ -47,7 +48,7 @@ class IdentifyConfig:
     """
 
     seed: int = 0
-    modes: str | int = "auto"
+    modes: str | int = field(default="auto", metadata=MODES_FIELD)
     restarts: int = 5
     encoder: StateEncoderSpec = field(default_factory=StateEncoderSpec)
     sdn: SdnConfig = field(default_factory=lambda: SdnConfig(epochs=150))
@@ -55,15 +56,10 @@ class IdentifyConfig:
         epochs=80))
     execution: ExecutionConfig = field(default_factory=ExecutionConfig)
 
-    def __post_init__(self):
-        self.validate()
-
     def validate(self):
         self.modes = checked_mode_count(self.modes)
-        if self.restarts < 1:
-            raise ValueError(f"restarts must be >= 1, got {self.restarts}")
-        if self.seed < 0:
-            raise ValueError(f"seed must be >= 0, got {self.seed}")
+        at_least(self, 1, "restarts")
+        at_least(self, 0, "seed")
         if self.selection.criterion == "closed_loop":
             raise ValueError("selection.criterion 'closed_loop' needs a closed loop of your plant "
                              "to score each K, which identify does not build; use 'heldout' or "

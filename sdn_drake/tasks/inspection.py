@@ -16,8 +16,9 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from sdn_drake.checks import Checked, at_least, positive
 from sdn_drake.analysis.arm import goal_certificates, goal_stability
-from sdn_drake.config import check_seed_and_counts, config_from_dict, config_to_dict
+from sdn_drake.config import config_from_dict, config_to_dict
 from sdn_drake.demonstrations import Demonstrations
 from sdn_drake.diagrams.inspection import (DEFAULT_INSPECTION, InspectionSpec, ToolKinematics,
                                            build_inspection_diagram, inspection_goals,
@@ -57,7 +58,7 @@ def inspection_baseline_config(**overrides) -> BaselineConfig:
 
 
 @dataclass
-class InspectionPipelineConfig:
+class InspectionPipelineConfig(Checked):
     """Everything the inspection pipeline does; the same config and seed give the same
     numbers.
 
@@ -75,13 +76,10 @@ class InspectionPipelineConfig:
     closed_loop_tours: float = 1.5
     execution: ExecutionConfig = field(default_factory=ExecutionConfig)
 
-    def __post_init__(self):
-        self.validate()
-
     def validate(self):
-        check_seed_and_counts(self, "num_seeds", "tours")
-        if not self.closed_loop_tours > 0:
-            raise ValueError("closed_loop_tours must be > 0")
+        at_least(self, 0, "seed")
+        at_least(self, 1, "num_seeds", "tours")
+        positive(self, "closed_loop_tours")
 
     @classmethod
     def quick(cls, **overrides) -> "InspectionPipelineConfig":

@@ -18,7 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sdn_drake.config import check_seed_and_counts, config_to_dict
+from sdn_drake.checks import Checked, at_least, non_negative
+from sdn_drake.config import config_to_dict
 from sdn_drake.demonstrations import Demonstrations
 from sdn_drake.diagrams.pendulum import (PendulumClosedLoop, evaluate_closed_loop,
                                          record_demonstrations)
@@ -54,7 +55,7 @@ def pendulum_sdn_config(**overrides) -> SdnConfig:
 
 
 @dataclass
-class PendulumPipelineConfig:
+class PendulumPipelineConfig(Checked):
     """Everything the pendulum pipeline does; the same config and seed give the same numbers."""
 
     seed: int = 0
@@ -73,14 +74,12 @@ class PendulumPipelineConfig:
     moe: MixtureOfExpertsConfig = field(default_factory=MixtureOfExpertsConfig)
     execution: ExecutionConfig = field(default_factory=ExecutionConfig)
 
-    def __post_init__(self):
-        self.validate()
-
     def validate(self):
-        check_seed_and_counts(self, "num_seeds", "num_samples", "demo_episode_steps",
-                              "eval_episodes", "restart_eval_episodes", "stability_episodes")
-        if not (self.action_noise >= 0 and self.demo_start_speed >= 0):
-            raise ValueError("action_noise and demo_start_speed must be >= 0")
+        at_least(self, 0, "seed")
+        at_least(self, 1, "num_seeds", "num_samples", "demo_episode_steps", "eval_episodes",
+                 "restart_eval_episodes", "stability_episodes")
+        non_negative(self, "action_noise", unit="N·m")
+        non_negative(self, "demo_start_speed", unit="rad/s")
 
     def is_smoke_test(self) -> bool:
         """Whether these settings train on fewer pairs or for fewer epochs than the defaults,

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from sdn_drake.checks import Checked, at_least, one_of, positive, require
 from sdn_drake.config import config_from_dict, config_to_dict
 from sdn_drake.demonstrations import Demonstrations
 from sdn_drake.diagrams.suitcase import (ACTION_SOURCES, DEFAULT_SUITCASE, LID_ANGLE,
@@ -40,8 +41,8 @@ from sdn_drake.features import ImageEncoderSpec
 from sdn_drake.files import atomic_output_dir, write_json, write_text
 from sdn_drake.laws import PidLawFamily
 from sdn_drake.models.io import package_version, save_model
-from sdn_drake.models.selection import (ModeSelection, ModeSelectionConfig, checked_mode_count,
-                                        select_num_modes)
+from sdn_drake.models.selection import (MODES_FIELD, ModeSelection, ModeSelectionConfig,
+                                        checked_mode_count, select_num_modes)
 from sdn_drake.models.switching import TemperatureSchedule
 from sdn_drake.models.training import BaselineConfig, SdnConfig
 from sdn_drake.policy import Policy
@@ -106,7 +107,7 @@ def suitcase_baseline_config(**overrides) -> BaselineConfig:
 
 
 @dataclass
-class CorrectionConfig:
+class CorrectionConfig(Checked):
     """Kinesthetic corrections of the learned controller, DAgger-style (Ross et al., 2011):
     ``rounds`` at most (0: none), each from ``postures`` new start postures.
 
@@ -125,18 +126,13 @@ class CorrectionConfig:
     rounds: int = 0
     postures: int = 15
 
-    def __post_init__(self):
-        self.validate()
-
     def validate(self):
-        if self.rounds < 0:
-            raise ValueError(f"corrections.rounds must be >= 0, got {self.rounds}")
-        if self.postures < 1:
-            raise ValueError(f"corrections.postures must be >= 1, got {self.postures}")
+        at_least(self, 0, "rounds")
+        at_least(self, 1, "postures")
 
 
 @dataclass
-class SuitcasePipelineConfig:
+class SuitcasePipelineConfig(Checked):
     """Everything the suitcase pipeline does; the same config and seed give the same numbers.
 
     ``demonstrations``: kinesthetic openings recorded from start postures in front of the case;
@@ -199,7 +195,7 @@ class SuitcasePipelineConfig:
     switch_distance: list[float] = field(
         default_factory=lambda: list(DemonstrationNoise().switch_distance))
     training_frames: str = "all"
-    modes: str | int = "auto"
+    modes: str | int = field(default="auto", metadata=MODES_FIELD)
     restart_choice: str = "closed_loop"
     switch: str = "sample"
     selection: ModeSelectionConfig = field(default_factory=suitcase_selection_config)
@@ -213,51 +209,20 @@ class SuitcasePipelineConfig:
     duration: float = 7.0
     execution: ExecutionConfig = field(default_factory=ExecutionConfig)
 
-    def __post_init__(self):
-        self.validate()
-
     def validate(self):
-        if self.seed < 0:
-            raise ValueError(f"seed must be >= 0, got {self.seed}")
-        for name in ("num_seeds", "demonstrations", "trials"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.under_lip_demonstrations < 0:
-            raise ValueError(f"under_lip_demonstrations must be >= 0, got "
-                             f"{self.under_lip_demonstrations}")
-        if (not isinstance(self.switch_distance, (list, tuple))
-                or len(self.switch_distance) != 2):
-            raise ValueError(f"switch_distance must be [low, high] rad, got "
-                             f"{self.switch_distance!r}")
+        at_least(self, 0, "seed", "under_lip_demonstrations")
+        at_least(self, 1, "num_seeds", "demonstrations", "trials")
+        require(self, len(self.switch_distance) == 2, "switch_distance", "[low, high] rad")
         self.demonstration_noise()   # checks the range
-        if self.action_source not in ACTION_SOURCES:
-            raise ValueError(f"action_source must be one of {ACTION_SOURCES}, got "
-                             f"{self.action_source!r}")
-        if self.restart_choice not in RESTART_CHOICES:
-            raise ValueError(f"restart_choice must be one of {RESTART_CHOICES}, got "
-                             f"{self.restart_choice!r}")
-        if self.switch not in SWITCH_RULES:
-            raise ValueError(f"switch must be one of {SWITCH_RULES}, got {self.switch!r}")
-        if self.keep_demonstrations not in KEEP_DEMONSTRATIONS:
-            raise ValueError(f"keep_demonstrations must be one of {KEEP_DEMONSTRATIONS}, got "
-                             f"{self.keep_demonstrations!r}")
-        if self.training_frames not in TRAINING_FRAMES:
-            raise ValueError(f"training_frames must be one of {TRAINING_FRAMES}, got "
-                             f"{self.training_frames!r}")
-        for name in ("holding_speed", "moved_distance"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
-        if not self.duration > 0:
-            raise ValueError(f"duration must be > 0 s, got {self.duration}")
+        one_of(self, "action_source", ACTION_SOURCES)
+        one_of(self, "restart_choice", RESTART_CHOICES)
+        one_of(self, "switch", SWITCH_RULES)
+        one_of(self, "keep_demonstrations", KEEP_DEMONSTRATIONS)
+        one_of(self, "training_frames", TRAINING_FRAMES)
+        positive(self, "holding_speed", unit="rad/s")
+        positive(self, "moved_distance", unit="rad")
+        positive(self, "duration", unit="s")
         self.modes = checked_mode_count(self.modes)
-        if not isinstance(self.selection, ModeSelectionConfig):
-            raise ValueError(f"selection must be a ModeSelectionConfig, got "
-                             f"{type(self.selection).__name__}")
-        self.selection.validate()
-        if not isinstance(self.corrections, CorrectionConfig):
-            raise ValueError(f"corrections must be a CorrectionConfig, got "
-                             f"{type(self.corrections).__name__}")
-        self.corrections.validate()
 
     def demonstration_noise(self) -> DemonstrationNoise:
         """The guiding hand's per-episode variation, with this config's switch distance."""
