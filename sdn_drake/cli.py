@@ -39,34 +39,24 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
+def _number(parse, accept, expected: str):
+    """An argparse type: ``parse(text)`` (int or float) where ``accept`` takes it, else an
+    error saying ``expected``."""
+    def convert(text: str):
+        try:
+            value = parse(text)
+        except ValueError:
+            kind = "a whole number" if parse is int else "a number"
+            raise argparse.ArgumentTypeError(f"must be {kind}, got {text!r}") from None
+        if not accept(value):
+            raise argparse.ArgumentTypeError(f"must be {expected}, got {text}")
+        return value
+    return convert
 
 
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
-    if not 0 < value < float("inf"):
-        raise argparse.ArgumentTypeError(f"must be > 0 (seconds), got {text}")
-    return value
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
-    if not 0 <= value < 2 ** 31:
-        raise argparse.ArgumentTypeError(f"must be in [0, 2^31), got {value}")
-    return value
+_positive_int = _number(int, lambda v: v >= 1, ">= 1")
+_positive_float = _number(float, lambda v: 0 < v < float("inf"), "> 0 (seconds)")
+_seed = _number(int, lambda v: 0 <= v < 2 ** 31, "in [0, 2^31)")
 
 
 def _execution_options(p: argparse.ArgumentParser):
@@ -83,22 +73,34 @@ def _execution_options(p: argparse.ArgumentParser):
                    "default: a Ray instance on this machine, stopped after each stage")
 
 
-def _pipeline_options(p: argparse.ArgumentParser, restarts: str):
-    p.add_argument("--out", type=Path, help="output folder: new, or one sdn-drake wrote "
-                   "(replaced atomically)")
+def _output_options(p: argparse.ArgumentParser, required: bool = False,
+                    what: str = "output folder: new, or one sdn-drake wrote (replaced "
+                    "atomically)", force: bool = True):
+    """--out, --force (unless not ``force``) and --no-progress."""
+    p.add_argument("--out", type=Path, required=required, help=what)
+    if force:
+        p.add_argument("--force", action="store_true", help="replace --out even if it is a "
+                       "non-empty folder sdn-drake did not create")
+    p.add_argument("--no-progress", action="store_true", help="hide progress bars")
+
+
+def _settings_options(p: argparse.ArgumentParser, what: str):
+    """--config, --print-config, --seed and --quick: the settings of a command that takes a
+    config (``what`` says what --print-config prints)."""
     p.add_argument("--config", type=Path, help="settings as YAML (see --print-config)")
     p.add_argument("--print-config", action="store_true",
-                   help="print the settings (defaults, --config and the options below) as YAML "
-                   "and exit")
-    p.add_argument("--seeds", type=_positive_int, default=None,
-                   help=f"number of SDN restarts ({restarts})")
+                   help=f"print the settings ({what}) as YAML and exit")
     p.add_argument("--seed", type=_seed, default=None, help="base seed (default 0)")
-    _execution_options(p)
     p.add_argument("--quick", action="store_true",
                    help="small settings for CI and tests (a smoke test, not an identification)")
-    p.add_argument("--force", action="store_true",
-                   help="replace --out even if it is a non-empty folder sdn-drake did not create")
-    p.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    _execution_options(p)
+    _output_options(p)
+
+
+def _pipeline_options(p: argparse.ArgumentParser, restarts: str):
+    p.add_argument("--seeds", type=_positive_int, default=None,
+                   help=f"number of SDN restarts ({restarts})")
+    _settings_options(p, "defaults, --config and the options below")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -119,14 +121,13 @@ def build_parser() -> argparse.ArgumentParser:
         "open the lid from images"), "default 5; 1 with --quick")
     w = sub.add_parser("sweep", help="the ablation of the paper's Figure 3 (resumable)")
     w.add_argument("task", choices=["inspection"], help="the task to sweep")
-    w.add_argument("--out", type=Path, required=True,
-                   help="sweep folder (reused to resume after a stop)")
     w.add_argument("--repeats", type=_positive_int, default=10, help="runs per setting")
-    _execution_options(w)
     w.add_argument("--epochs", type=_positive_int, default=60, help="epochs per run")
     w.add_argument("--inits", nargs="+", choices=["goals", "random"], default=["goals", "random"],
                    help="initialisations to sweep (default both)")
-    w.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    _execution_options(w)
+    _output_options(w, required=True, what="sweep folder (reused to resume after a stop)",
+                    force=False)
     i = sub.add_parser("identify", help="identify a hybrid PID controller from your own "
                        "demonstrations (.npz or .csv)")
     i.add_argument("demos", type=Path, nargs="?",
@@ -141,30 +142,15 @@ def build_parser() -> argparse.ArgumentParser:
                    "plant: analyse every mode on it")
     i.add_argument("--period", type=_positive_float, default=None,
                    help="control period (s) for a CSV without a time column")
-    i.add_argument("--out", type=Path, help="output folder: new, or one sdn-drake wrote "
-                   "(replaced atomically)")
-    i.add_argument("--config", type=Path, help="settings as YAML (see --print-config)")
-    i.add_argument("--print-config", action="store_true",
-                   help="print the settings as YAML and exit")
-    i.add_argument("--seed", type=_seed, default=None, help="base seed (default 0)")
     i.add_argument("--restarts", type=_positive_int, default=None,
                    help="final fits, the one of lowest NLL kept (default 5; 2 with --quick)")
-    _execution_options(i)
-    i.add_argument("--quick", action="store_true",
-                   help="small settings for CI and tests (a smoke test, not an identification)")
-    i.add_argument("--force", action="store_true",
-                   help="replace --out even if it is a non-empty folder sdn-drake did not create")
-    i.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    _settings_options(i, "defaults, --config and the options")
     a = sub.add_parser("analyse", help="per-mode stability analysis of a pendulum SDN checkpoint")
     a.add_argument("checkpoint", type=Path, help="an SDN checkpoint (.npz) of the pendulum family")
-    a.add_argument("--out", type=Path, required=True,
-                   help="output folder (new, or one sdn-drake wrote; replaced atomically)")
     a.add_argument("--swing-up-episodes", type=_positive_int, default=100,
                    help="SDN swing-ups simulated for the composition check")
     a.add_argument("--seed", type=_seed, default=0, help="seed of the swing-up start states")
-    a.add_argument("--force", action="store_true",
-                   help="replace --out even if it is a non-empty folder sdn-drake did not create")
-    a.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    _output_options(a, required=True)
     return parser
 
 
