@@ -62,6 +62,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import AffineSystem, Linearize
 
+from sdn_drake.analysis.stability import rk4_step
 from sdn_drake.checks import Checked, at_least, one_of, positive, require
 from sdn_drake.diagrams.pendulum import set_pendulum_parameters
 from sdn_drake.pendulum import GYM_PENDULUM, PendulumSpec
@@ -689,11 +690,6 @@ def true_region_of_attraction(kp: float, kd: float, states, spec: PendulumSpec =
         def f(e_, w_):
             uu = law(e_, w_) if hold is None else u
             return w_, a * np.sin(e_) + b * (uu - c * w_)
-        k1 = f(e, w)
-        k2 = f(e + step / 2 * k1[0], w + step / 2 * k1[1])
-        k3 = f(e + step / 2 * k2[0], w + step / 2 * k2[1])
-        k4 = f(e + step * k3[0], w + step * k3[1])
-        e = e + step / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
-        w = w + step / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+        e, w = rk4_step(f, e, w, step)
     e = np.mod(e + math.pi, 2 * math.pi) - math.pi
     return (np.abs(e) < CONVERGED_TOLERANCE) & (np.abs(w) < CONVERGED_TOLERANCE)

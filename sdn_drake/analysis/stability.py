@@ -16,6 +16,18 @@ from pydrake.systems.primitives import Linearize
 STABILITY_TOLERANCE = 1e-9
 
 
+def rk4_step(derivative: Callable, x, v, dt: float):
+    """One classical Runge-Kutta step of dt (s) for (x', v') = ``derivative(x, v)`` (a
+    second-order system as position and speed, arrays evaluated elementwise); returns the new
+    (x, v). The simulation-based checks of the pendulum certificates integrate with it."""
+    k1 = derivative(x, v)
+    k2 = derivative(x + dt / 2 * k1[0], v + dt / 2 * k1[1])
+    k3 = derivative(x + dt / 2 * k2[0], v + dt / 2 * k2[1])
+    k4 = derivative(x + dt * k3[0], v + dt * k3[1])
+    return (x + dt / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0]),
+            v + dt / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1]))
+
+
 @contextlib.contextmanager
 def quiet_solver_logs():
     """Holds back Drake's INFO messages (e.g. "Clarabel returns InsufficientProgress", which

@@ -34,6 +34,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from sdn_drake.analysis.stability import rk4_step
 from sdn_drake.pendulum import GYM_PENDULUM, PendulumSpec
 
 
@@ -147,12 +148,7 @@ def simulate_hybrid(mode_of: Callable, laws, states, spec: PendulumSpec = GYM_PE
         def f(th, om):
             return om, -a * np.sin(th) + b * (u - c * om)
         for _ in range(substeps):
-            k1 = f(theta, w)
-            k2 = f(theta + dt / 2 * k1[0], w + dt / 2 * k1[1])
-            k3 = f(theta + dt / 2 * k2[0], w + dt / 2 * k2[1])
-            k4 = f(theta + dt * k3[0], w + dt * k3[1])
-            theta = theta + dt / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
-            w = w + dt / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+            theta, w = rk4_step(f, theta, w, dt)
         x = np.stack([theta, w], axis=1)
     return x, first
 

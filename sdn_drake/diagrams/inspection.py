@@ -122,8 +122,9 @@ def inspection_goals(spec: InspectionSpec = DEFAULT_INSPECTION) -> np.ndarray:
     return _goals_cached(spec).copy()
 
 
-def _camera_pose(spec: InspectionSpec) -> RigidTransform:
-    """Drake camera frame: +z forward (towards the target), +x right, +y down."""
+def camera_pose(spec: InspectionSpec) -> RigidTransform:
+    """X_WC, the head camera's pose in the world (Drake camera frame: +z forward, towards the
+    target; +x right; +y down)."""
     eye, target = np.array(spec.camera_position), np.array(spec.camera_target)
     forward = (target - eye) / np.linalg.norm(target - eye)
     right = np.cross(forward, [0.0, 0.0, 1.0])
@@ -137,7 +138,7 @@ def camera_config(spec: InspectionSpec) -> CameraConfig:
     return CameraConfig(width=spec.image_size, height=spec.image_size,
                         focal=CameraConfig.FovDegrees(y=math.degrees(spec.camera_fov_y)),
                         clipping_near=0.05, clipping_far=10.0, z_near=0.05, z_far=10.0,
-                        X_PB=Transform(_camera_pose(spec)), renderer_name=RENDERER,
+                        X_PB=Transform(camera_pose(spec)), renderer_name=RENDERER,
                         renderer_class="RenderEngineVtk", rgb=True, depth=False,
                         name="head_camera")
 
@@ -166,7 +167,7 @@ def add_camera(builder: DiagramBuilder, scene_graph, config: CameraConfig) -> Rg
 
 def project_to_image(points_world, spec: InspectionSpec = DEFAULT_INSPECTION) -> np.ndarray:
     """Pixel coordinates (u right, v down) of world points (..., 3) in the head camera."""
-    X_CW = _camera_pose(spec).inverse()
+    X_CW = camera_pose(spec).inverse()
     info = camera_info(spec)
     p = np.asarray(points_world, dtype=float)
     pc = (X_CW.rotation().matrix() @ p.reshape(-1, 3).T).T + X_CW.translation()
@@ -195,7 +196,12 @@ class ToolKinematics:
         return np.array(out)
 
 
-def _add_scene_geometry(plant: MultibodyPlant, spec: InspectionSpec):
+def add_arm_and_table(builder: DiagramBuilder, spec: InspectionSpec = DEFAULT_INSPECTION):
+    """A finalised continuous-time plant of the arm, the table and its components (visual
+    geometry only) in ``builder``; returns (plant, scene_graph). The closed loop and the
+    Meshcat replay build their scene with it."""
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
+    load_arm(plant)
     world = plant.world_body()
     cx, cy = spec.table_centre
     sx, sy = spec.table_size
@@ -208,6 +214,8 @@ def _add_scene_geometry(plant: MultibodyPlant, spec: InspectionSpec):
                  "sphere": Sphere(0.04)}[c.shape]
         plant.RegisterVisualGeometry(world, RigidTransform([*c.xy, spec.table_height + 0.04]),
                                      shape, f"component_{i}", list(c.rgba))
+    plant.Finalize()
+    return plant, scene_graph
 
 
 @dataclass
@@ -230,10 +238,7 @@ def build_inspection_diagram(controller, spec: InspectionSpec = DEFAULT_INSPECTI
     joint accelerations, 8). Drake's InverseDynamics maps the action to generalised forces.
     """
     builder = DiagramBuilder()
-    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
-    load_arm(plant)
-    _add_scene_geometry(plant, spec)
-    plant.Finalize()
+    plant, scene_graph = add_arm_and_table(builder, spec)
     camera = add_camera(builder, scene_graph, camera_config(spec)) if render else None
     builder.AddSystem(controller)
     inverse_dynamics = builder.AddSystem(InverseDynamics(

@@ -29,12 +29,10 @@ from matplotlib.colors import to_hex, to_rgb
 from pydrake.geometry import (Box, Cylinder, Meshcat, MeshcatParams, MeshcatVisualizer,
                               MeshcatVisualizerParams, Rgba, Role, Sphere)
 from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.systems.framework import DiagramBuilder
 
 from sdn_drake.diagrams.inspection import (DEFAULT_INSPECTION, JOINT_NAMES, InspectionSpec,
-                                           ToolKinematics, _add_scene_geometry, _camera_pose,
-                                           load_arm)
+                                           ToolKinematics, add_arm_and_table, camera_pose)
 from sdn_drake.diagrams.pendulum import Rollout
 from sdn_drake.pendulum import GYM_PENDULUM
 from sdn_drake.viz._checks import check_mode_legend, check_modes, check_path, check_times
@@ -290,7 +288,7 @@ def write_pendulum_replay(path, episodes: Sequence[Rollout], labels: Sequence[st
 
 def _frustum_segments(spec: InspectionSpec, depth: float = 1.2):
     """(3, 8) start and end points of the head camera's frustum edges, ``depth`` m deep."""
-    X_WC = _camera_pose(spec)
+    X_WC = camera_pose(spec)
     half = math.tan(spec.camera_fov_y / 2) * depth     # square image: same half-angle in x
     corners_c = np.array([[sx * half, sy * half, depth] for sx, sy in
                           ((-1, -1), (1, -1), (1, 1), (-1, 1))])
@@ -305,10 +303,7 @@ def _draw_arm(meshcat: Meshcat, times, q, goal_points, modes, spec: InspectionSp
               goal_colour, show_camera: bool):
     """Builds the arm scene in ``meshcat`` and records the trajectory into its animation."""
     builder = DiagramBuilder()
-    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
-    load_arm(plant)
-    _add_scene_geometry(plant, spec)
-    plant.Finalize()
+    plant, scene_graph = add_arm_and_table(builder, spec)
     vis_params = MeshcatVisualizerParams()
     vis_params.role = Role.kIllustration
     vis_params.publish_period = float(np.min(np.diff(times)))
