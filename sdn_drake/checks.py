@@ -8,6 +8,7 @@ list of them, a nested config, or None where the annotation allows it; a field's
 ``metadata["expected"]`` words what it takes where the annotation does not), then runs the class's
 ``validate()``, which checks ranges with :func:`at_least`, :func:`positive`,
 :func:`non_negative` and :func:`one_of`. No Drake and no torch here: every layer uses it.
+:class:`TrainingDiverged` is the error of a training run whose loss stopped being finite.
 """
 
 from __future__ import annotations
@@ -19,6 +20,12 @@ import numbers
 import types
 import typing
 from collections.abc import Mapping
+
+
+class TrainingDiverged(ValueError):
+    """A training loss became NaN or infinite (raised by the training engine): the learning
+    rate is too large for the data, or the data's scale is (actions or states of 1e100, say).
+    Here rather than beside the engine so that the command line can catch it without torch."""
 
 
 class Checked:

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from sdn_drake import __version__
 from sdn_drake.checkpoint import CheckpointError
+from sdn_drake.checks import TrainingDiverged
 from sdn_drake.config import ConfigError, dump_config, load_config, overlay_changes
 from sdn_drake.demonstrations import DemonstrationError
 from sdn_drake.diagrams.plant import PlantModelError
@@ -20,7 +21,7 @@ from sdn_drake.files import OutputFolderError
 from sdn_drake.tasks.execution import ExecutionConfig
 
 USER_ERRORS = (CheckpointError, ConfigError, DemonstrationError, OutputFolderError,
-               PlantModelError)
+               PlantModelError, TrainingDiverged)
 
 
 class Interrupted(BaseException):
@@ -125,6 +126,8 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--epochs", type=_positive_int, default=60, help="epochs per run")
     w.add_argument("--inits", nargs="+", choices=["goals", "random"], default=["goals", "random"],
                    help="initialisations to sweep (default both)")
+    w.add_argument("--seed", type=_seed, default=0,
+                   help="run r of every setting trains with seed S + r (default 0)")
     _execution_options(w)
     _output_options(w, required=True, what="sweep folder (reused to resume after a stop)",
                     force=False)
@@ -209,8 +212,8 @@ def _identify(args):
         raise OutputFolderError("--out is required (the output folder)")
     family = load_config(PidLawFamily, args.family)
     demos = read_demonstrations(args.demos, args.period)
-    inputs = [args.demos, args.family] + ([args.plant] if args.plant and Path(
-        args.plant).exists() else [])
+    inputs = [args.demos, args.family] + [path for path in (args.config, args.plant)
+                                          if path and Path(path).exists()]
     result = run_identify(demos, family, args.out, config, plant=args.plant,
                           progress=not args.no_progress, force=args.force, inputs=inputs)
     print(f"{result.num_modes} modes; report: {args.out / 'report.md'}")
@@ -239,7 +242,8 @@ def _run(args) -> int:
             return 0
         if args.out is None:
             raise OutputFolderError("--out is required (the output folder)")
-        result = run(args.out, config, progress=not args.no_progress, force=args.force)
+        result = run(args.out, config, progress=not args.no_progress, force=args.force,
+                     inputs=[args.config] if args.config else [])
         if args.command == "pendulum":
             print("mean per-step reward: " + ", ".join(
                 f"{k} {v.mean_reward:.3f}" for k, v in result.controllers.items()))
@@ -257,7 +261,7 @@ def _run(args) -> int:
 
         run_inspection_sweep(args.out, args.repeats, _execution(args, ExecutionConfig()),
                              args.epochs, progress=not args.no_progress,
-                             inits=tuple(args.inits))
+                             inits=tuple(args.inits), seed=args.seed)
         print(f"summary: {args.out / 'sweep.md'}")
     elif args.command == "analyse":
         from sdn_drake.tasks.stability import analyse_to_folder

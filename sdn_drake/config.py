@@ -136,9 +136,12 @@ def load_config(schema: type[T], path) -> T:
     """Reads a YAML config file (as printed by :func:`dump_config`)."""
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as err:
         raise ConfigError(f"{path}: cannot read the config file ({err.strerror})") from err
+    except UnicodeDecodeError as err:
+        raise ConfigError(f"{path}: not a text (YAML) file: byte {err.start} is not UTF-8 "
+                          f"(is it a checkpoint or data file?)") from err
     return config_from_yaml(schema, text, str(path))
 
 

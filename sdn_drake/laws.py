@@ -88,8 +88,9 @@ class PidLawFamily(Checked):
         field (their types are checked on construction, see :class:`~sdn_drake.checks.Checked`)."""
         at_least(self, 1, "num_joints")
         unknown = set(self.learned) - set(PARAMETER_NAMES)
-        require(self, not unknown, "learned", f"a subset of {list(PARAMETER_NAMES)} "
-                f"(unknown: {sorted(unknown)})")
+        require(self, bool(self.learned) and not unknown, "learned",
+                f"a non-empty subset of {list(PARAMETER_NAMES)} (the parameters each mode "
+                f"learns{'; unknown: ' + str(sorted(unknown)) if unknown else ''})")
         self.learned = [n for n in PARAMETER_NAMES if n in self.learned]
         fixed = {}
         for name, value in dict(self.fixed).items():

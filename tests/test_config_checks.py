@@ -77,3 +77,21 @@ def test_yaml_runs_the_same_checks_and_names_the_file_and_group():
     with pytest.raises(ConfigError, match=re.escape(
             "c.yaml: sdn: SdnConfig.regulariser_weight must be >= 0, got -1.0")):
         config_from_yaml(PendulumPipelineConfig, "sdn: {regulariser_weight: -1.0}\n", "c.yaml")
+
+
+def test_a_family_learns_something_and_a_noise_range_is_finite():
+    with pytest.raises(ValueError, match=r"PidLawFamily.learned must be a non-empty subset"):
+        PidLawFamily(learned=[])
+    with pytest.raises(ValueError, match=r"DemonstrationNoise.switch_distance .* finite"):
+        DemonstrationNoise(switch_distance=(0.1, math.inf))
+    for field in ("learning_rate", "init_noise"):
+        with pytest.raises(ValueError, match=f"SdnConfig.{field} must be > 0, got inf"):
+            SdnConfig(**{field: math.inf})
+
+
+def test_a_binary_file_given_as_a_config_is_named(tmp_path):
+    from sdn_drake.config import load_config
+    path = tmp_path / "model.npz"
+    path.write_bytes(b"PK\x03\x04\xfb\x00binary")
+    with pytest.raises(ConfigError, match=re.escape(f"{path}: not a text (YAML) file")):
+        load_config(SdnConfig, path)

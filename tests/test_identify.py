@@ -13,6 +13,7 @@ from sdn_drake.analysis.plant_modes import analyse_plant_modes
 from sdn_drake.cli import main
 from sdn_drake.config import ConfigError, dump_config, load_config
 from sdn_drake.diagrams.plant import PlantModelError, load_plant
+from sdn_drake.files import mark_output_folder
 from sdn_drake.features import StateEncoderSpec
 from sdn_drake.laws import PidLawFamily
 from sdn_drake.models.io import save_model
@@ -346,3 +347,28 @@ def test_mode_count_may_be_a_number_or_text_in_a_config_file(tmp_path):
     path.write_text("modes: 0\n")
     with pytest.raises(ConfigError, match="modes must be 'auto' or a whole number"):
         load_config(IdentifyConfig, path)
+
+
+def test_a_diverging_fit_and_a_config_inside_out_are_one_line_errors(tmp_path, capsys):
+    system = testing_systems.pendulum_gains()
+    demos = testing_systems.demonstrations(system, 400, seed=0)
+    data = tmp_path / "demos.npz"
+    demos.save(data)
+    family = tmp_path / "family.yaml"
+    family.write_text(dump_config(system.family))
+    settings = tmp_path / "lr.yaml"
+    settings.write_text("sdn: {learning_rate: 1.0e+300}\n")
+    code = main(["identify", str(data), "--family", str(family), "--modes", "2", "--quick",
+                 "--config", str(settings), "--out", str(tmp_path / "o"), "--workers", "1",
+                 "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 2 and "training diverged at epoch" in err and ".partial-" not in err, err
+    assert not (tmp_path / "o").exists()
+    earlier = tmp_path / "earlier"                 # an sdn-drake folder holding the config
+    earlier.mkdir()
+    mark_output_folder(earlier)
+    (earlier / "mine.yaml").write_text(dump_config(IdentifyConfig.quick()))
+    code = main(["identify", str(data), "--family", str(family), "--config",
+                 str(earlier / "mine.yaml"), "--out", str(earlier), "--no-progress"])
+    assert code == 2 and "holds this command's input" in capsys.readouterr().err
+    assert (earlier / "mine.yaml").is_file()

@@ -1,7 +1,10 @@
 import json
+import shutil
 
 import pytest
 
+from sdn_drake.demonstrations import Demonstrations
+from sdn_drake.tasks import sweep
 from sdn_drake.tasks.execution import ExecutionConfig
 from sdn_drake.tasks.inspection import InspectionPipelineConfig, run_inspection_pipeline
 from sdn_drake.tasks.sweep import SweepError, run_inspection_sweep
@@ -70,3 +73,29 @@ def test_sweep_resume_redoes_corrupt_runs_and_refuses_other_settings(quick_inspe
         run_inspection_sweep(tmp_path, epochs=2, **options)
     with pytest.raises(SweepError, match="inits must be some of"):
         run_inspection_sweep(tmp_path, epochs=1, **(options | {"inits": ("kmeans",)}))
+
+
+@pytest.mark.slow
+def test_a_sweep_folder_moves_and_resumes_and_its_seed_is_a_setting(quick_inspection_run,
+                                                                    tmp_path, monkeypatch):
+    out, _ = quick_inspection_run
+    quick_data = Demonstrations.load(out / "inspection_demonstrations.npz")
+    # the sweep records its default dataset into its folder; the quick run's tours stand in
+    monkeypatch.setattr(sweep, "record_tour", lambda spec, tours, info: (quick_data,))
+    first = tmp_path / "first"
+    options = dict(repeats=1, execution=ExecutionConfig(workers=1), batch_sizes=(32,),
+                   progress=False, inits=("random",), epochs=1)
+    run_inspection_sweep(first, seed=3, **options)
+    assert json.loads((first / "sweep_settings.json").read_text())["dataset"] == \
+        "inspection_demonstrations.npz"
+    assert {json.loads(p.read_text())["seed"] for p in (first / "runs").glob("*.json")} == {3}
+    moved = tmp_path / "moved"
+    shutil.copytree(first, moved)
+    stamps = {p.name: p.stat().st_mtime_ns for p in (moved / "runs").glob("*.json")}
+    run_inspection_sweep(moved, seed=3, **options)
+    assert {p.name: p.stat().st_mtime_ns for p in (moved / "runs").glob("*.json")} == stamps
+    with pytest.raises(SweepError, match="other settings"):
+        run_inspection_sweep(moved, seed=4, **options)
+    (moved / "sweep_settings.json").write_text("{not json")
+    with pytest.raises(SweepError, match="not a readable sweep settings file"):
+        run_inspection_sweep(moved, seed=3, **options)

@@ -11,6 +11,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from sdn_drake.checks import TrainingDiverged
 from sdn_drake.models.switching import TemperatureSchedule
 
 
@@ -58,6 +59,8 @@ def fit(model: torch.nn.Module, batch_loss: Callable, num_samples: int, *, epoch
     Returns:
         history: per-epoch lists (each term's batch mean, ``temperature``, after_epoch's
         entries) and ``seconds``.
+    Raises:
+        TrainingDiverged: where an epoch's logged term is NaN or infinite.
     """
     optimiser = torch.optim.Adam(model.parameters(), lr=learning_rate, foreach=True)
     schedule = (torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, epochs)
@@ -82,6 +85,11 @@ def fit(model: torch.nn.Module, batch_loss: Callable, num_samples: int, *, epoch
                 schedule.step()
             for name, total in sums.items():
                 history[name].append(total / batches)
+                if not np.isfinite(total):
+                    raise TrainingDiverged(
+                        f"training diverged at epoch {epoch + 1} of {epochs}: the mean {name} "
+                        f"is {total / batches} (learning rate {learning_rate}); lower the "
+                        f"learning rate, or check the scale of the demonstrations")
             if tau is not None:
                 history["temperature"].append(tau)
             if after_epoch is not None:

@@ -88,7 +88,8 @@ class DemonstrationNoise(Checked):
     def validate(self):
         for name in ("switch_distance", "stiffness_scale"):
             low, high = getattr(self, name)
-            require(self, 0 < low <= high, name, "(low, high) with 0 < low <= high")
+            require(self, 0 < low <= high < math.inf, name,
+                    "(low, high) with 0 < low <= high, finite")
         non_negative(self, "via_noise", "goal_noise", unit="rad")
         positive(self, "episode_time", unit="s")
 

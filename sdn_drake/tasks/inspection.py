@@ -255,13 +255,14 @@ def figures_stage(work: Path, test: Demonstrations, goals: np.ndarray, spec: Ins
 # ----------------------------------------------------------------------------- pipeline
 def run_inspection_pipeline(out, config: InspectionPipelineConfig | None = None,
                             spec: InspectionSpec = DEFAULT_INSPECTION, progress: bool = True,
-                            force: bool = False) -> InspectionResult:
-    """Runs every stage and writes ``out`` atomically; returns the result."""
+                            force: bool = False, inputs=()) -> InspectionResult:
+    """Runs every stage and writes ``out`` atomically (never into a folder that holds one of
+    ``inputs``, the files the command read); returns the result."""
     config = InspectionPipelineConfig() if config is None else config
     started = time.perf_counter()
     timings = {}
     goals = inspection_goals(spec)
-    with atomic_output_dir(out, force=force) as work:
+    with atomic_output_dir(out, inputs=inputs, force=force) as work:
         t0 = time.perf_counter()
         demos, render_fps = record_tour(spec, config.tours, {"seed": config.seed},
                                         "recording" if progress else None)

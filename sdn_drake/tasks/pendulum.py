@@ -456,9 +456,11 @@ def write_html(work: Path, media: list[tuple[str, str]]):
 
 # --------------------------------------------------------------------------- pipeline
 def run_pendulum_pipeline(out, config: PendulumPipelineConfig | None = None,
-                          progress: bool = True, force: bool = False) -> PendulumResult:
+                          progress: bool = True, force: bool = False,
+                          inputs=()) -> PendulumResult:
     """Runs every stage and writes ``out`` (atomically; see :func:`sdn_drake.files.
-    atomic_output_dir` for which folders it refuses); returns the result."""
+    atomic_output_dir` for which folders it refuses, ``inputs`` among them: the files the
+    command read, such as its ``--config``); returns the result."""
     config = PendulumPipelineConfig() if config is None else config
     started = time.perf_counter()
     timings = {}
@@ -466,7 +468,7 @@ def run_pendulum_pipeline(out, config: PendulumPipelineConfig | None = None,
     def timed(name, t0):
         timings[f"{name}_s"] = time.perf_counter() - t0
 
-    with atomic_output_dir(out, force=force) as work:
+    with atomic_output_dir(out, inputs=inputs, force=force) as work:
         t0 = time.perf_counter()
         demos = record_stage(config, work / "demonstrations.npz", progress)
         timed("demonstrations", t0)

@@ -685,13 +685,14 @@ def figures_stage(work: Path, demos: Demonstrations, closed: Demonstrations,
 # ----------------------------------------------------------------------------- pipeline
 def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
                           spec: SuitcaseSpec = DEFAULT_SUITCASE, progress: bool = True,
-                          force: bool = False) -> SuitcaseResult:
-    """Runs every stage and writes ``out`` atomically; returns the result."""
+                          force: bool = False, inputs=()) -> SuitcaseResult:
+    """Runs every stage and writes ``out`` atomically (never into a folder that holds one of
+    ``inputs``, the files the command read); returns the result."""
     config = SuitcasePipelineConfig() if config is None else config
     started = time.perf_counter()
     timings = {}
     goals = suitcase_goals(spec)
-    with atomic_output_dir(out, force=force) as work:
+    with atomic_output_dir(out, inputs=inputs, force=force) as work:
         t0 = time.perf_counter()
         recorded = record_stage(spec, config, progress)
         timings["recording_s"] = time.perf_counter() - t0

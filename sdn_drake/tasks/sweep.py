@@ -101,17 +101,22 @@ def _finished(path: Path, epochs: int) -> bool:
 
 def run_inspection_sweep(out, repeats: int = 10, execution: ExecutionConfig | None = None,
                          epochs: int = 60, data_path=None, batch_sizes=BATCH_SIZES,
-                         progress: bool = True, inits=tuple(INITS)) -> dict:
+                         progress: bool = True, inits=tuple(INITS), seed: int = 0) -> dict:
     """Runs (or resumes) the sweep and writes its summary. ``execution``: where the runs run
     (default: local processes); ``data_path``: an inspection dataset (default:
     ``out/inspection_demonstrations.npz``, recorded once if missing); ``inits``: the
-    initialisations swept (names of :data:`INITS`)."""
+    initialisations swept (names of :data:`INITS`); run r of every setting trains with seed
+    ``seed + r``. ``sweep_settings.json`` names a dataset inside ``out`` relative to it, so a
+    sweep folder can be moved or copied and resumed."""
     unknown = [init for init in inits if init not in INITS]
     if unknown or not inits:
         raise SweepError(f"inits must be some of {list(INITS)}, got {list(inits)}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise SweepError(f"seed must be a whole number >= 0, got {seed!r}")
     out = Path(out)
-    if not (out / "sweep_settings.json").is_file():    # a sweep to resume (older ones lack
-        check_output_folder(out, force=None)          # the marker): else never a user's folder
+    manifest = out / "sweep_settings.json"
+    if not manifest.is_file():                   # a sweep to resume (older ones lack the
+        check_output_folder(out, force=None)     # marker): else never a user's folder
     runs = out / "runs"
     runs.mkdir(parents=True, exist_ok=True)
     mark_output_folder(out)
@@ -120,23 +125,46 @@ def run_inspection_sweep(out, repeats: int = 10, execution: ExecutionConfig | No
         if not data_path.is_file():
             spec = DEFAULT_INSPECTION
             record_tour(spec, spec.tours, {})[0].save(data_path)
-    manifest = out / "sweep_settings.json"
-    wanted = {"epochs": epochs, "dataset": str(Path(data_path).resolve()),
+    dataset = Path(data_path).resolve()
+    inside = out.resolve() in dataset.parents
+    wanted = {"epochs": epochs, "seed": seed,
+              "dataset": str(dataset.relative_to(out.resolve()) if inside else dataset),
               "axes": ["init", "batch_size", "anneal", "regulariser"]}
-    if manifest.is_file() and json.loads(manifest.read_text()) != wanted:
-        raise SweepError(f"{out} holds a sweep with other settings "
-                         f"({json.loads(manifest.read_text())}); this one asks for {wanted}. "
-                         "Resume with those settings or use a new --out")
+    if manifest.is_file():
+        found = _sweep_settings(manifest)
+        if _comparable(found, out) != _comparable(wanted, out):
+            raise SweepError(f"{out} holds a sweep with other settings ({found}); this one "
+                             f"asks for {wanted}. Resume with those settings or use a new --out")
     write_json(manifest, wanted)
-    todo = [(str(runs / f"{name}_r{r}.json"), setting, r)
+    todo = [(str(runs / f"{name}_r{r}.json"), setting, seed + r)
             for name, setting in settings(batch_sizes, inits) for r in range(repeats)
             if not _finished(runs / f"{name}_r{r}.json", epochs)]
-    for _ in run_jobs(_run_job, [(str(data_path), path, setting, seed, epochs)
-                                 for path, setting, seed in todo],
+    for _ in run_jobs(_run_job, [(str(data_path), path, setting, run_seed, epochs)
+                                 for path, setting, run_seed in todo],
                       execution or ExecutionConfig(),
                       f"sweep ({len(todo)} runs left)" if progress else None, unit="run"):
         pass
     return summarise_sweep(out)
+
+
+def _sweep_settings(manifest: Path) -> dict:
+    """The settings a sweep folder was started with (SweepError if the file is unreadable)."""
+    try:
+        found = json.loads(manifest.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise SweepError(f"{manifest}: not a readable sweep settings file ({err}); remove it "
+                         "only if the runs in this folder are yours to redo") from err
+    if not isinstance(found, dict):
+        raise SweepError(f"{manifest}: not a sweep settings file (expected a JSON object)")
+    return found
+
+
+def _comparable(settings_: dict, out: Path) -> dict:
+    """Settings with the dataset as an absolute path (relative ones are inside ``out``) and
+    the seed of sweeps started before it was recorded (0)."""
+    dataset = Path(settings_.get("dataset", ""))
+    return {**settings_, "seed": settings_.get("seed", 0),
+            "dataset": str(dataset if dataset.is_absolute() else out.resolve() / dataset)}
 
 
 KDE_GRID = np.linspace(-3.5, 2.5, 400)
