@@ -61,6 +61,16 @@ def require(config, condition: bool, name: str, expected: str):
                          f"{getattr(config, name)!r}")
 
 
+SEED_LIMIT = 2 ** 31
+"""Seeds are whole numbers in [0, 2^31): what the command line's --seed takes, with room for
+the offsets the pipelines add for their own draws."""
+
+
+def check_seed(config, name: str = "seed"):
+    """The named field is a seed in [0, :data:`SEED_LIMIT`)."""
+    require(config, 0 <= getattr(config, name) < SEED_LIMIT, name, "in [0, 2^31)")
+
+
 def at_least(config, minimum, *names: str):
     """Every named field >= ``minimum``."""
     for name in names:

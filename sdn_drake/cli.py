@@ -13,7 +13,7 @@ from pathlib import Path
 
 from sdn_drake import __version__
 from sdn_drake.checkpoint import CheckpointError
-from sdn_drake.checks import TrainingDiverged
+from sdn_drake.checks import SEED_LIMIT, TrainingDiverged
 from sdn_drake.config import ConfigError, dump_config, load_config, overlay_changes
 from sdn_drake.demonstrations import DemonstrationError
 from sdn_drake.diagrams.plant import PlantModelError
@@ -57,7 +57,7 @@ def _number(parse, accept, expected: str):
 
 _positive_int = _number(int, lambda v: v >= 1, ">= 1")
 _positive_float = _number(float, lambda v: 0 < v < float("inf"), "> 0 (seconds)")
-_seed = _number(int, lambda v: 0 <= v < 2 ** 31, "in [0, 2^31)")
+_seed = _number(int, lambda v: 0 <= v < SEED_LIMIT, "in [0, 2^31)")
 
 
 def _execution_options(p: argparse.ArgumentParser):

@@ -122,8 +122,9 @@ class Demonstrations:
             self.teacher_mode = self._labels("teacher_mode", self.teacher_mode, source)
         for name in ("actions", "time", "episode", "teacher_mode", "images"):
             value = getattr(self, name)
-            if value is not None and len(value) != n_samples:
-                raise DemonstrationError(f"{source}: {name} has {len(value)} rows, states has "
+            if value is not None and (np.ndim(value) == 0 or len(value) != n_samples):
+                rows = f"{len(value)} rows" if np.ndim(value) else "no rows (a scalar)"
+                raise DemonstrationError(f"{source}: {name} has {rows}, states has "
                                          f"{n_samples}")
         if self.images is not None:
             self.images = np.asarray(self.images)
@@ -165,10 +166,11 @@ class Demonstrations:
         if array.ndim != 1:
             raise DemonstrationError(f"{source}: {name} must be 1-D, got shape {array.shape}")
         if array.dtype.kind == "f":
-            bad = ~np.isfinite(array) | (array != np.round(array))
+            bad = ~np.isfinite(array) | (array != np.round(array)) | (np.abs(array) > 2 ** 62)
             if bad.any():
-                raise DemonstrationError(f"{source}: {name} must hold whole numbers; row "
-                                         f"{_first_bad_row(bad)} is {array[bad][0]}")
+                raise DemonstrationError(f"{source}: {name} must hold whole numbers (of at "
+                                         f"most 2^62); row {_first_bad_row(bad)} is "
+                                         f"{array[bad][0]}")
         elif array.dtype.kind not in "biu":
             raise DemonstrationError(f"{source}: {name} must hold integers, got dtype "
                                      f"{array.dtype}")
@@ -329,7 +331,7 @@ def read_csv(path, period: float | None = None) -> Demonstrations:
     if period is not None and not 0 < period < math.inf:
         raise DemonstrationError(f"{path}: period must be > 0 s, got {period}")
     try:
-        with open(path, newline="") as f:
+        with open(path, newline="", encoding="utf-8-sig") as f:    # a BOM (Excel) is dropped
             rows = list(csv.reader(f))
     except OSError as err:
         raise DemonstrationError(f"{path}: cannot read the CSV file ({err.strerror})") from err
@@ -364,11 +366,11 @@ def read_csv(path, period: float | None = None) -> Demonstrations:
 
     def whole(name):
         value = column(name)
-        bad = value != np.round(value)
+        bad = (value != np.round(value)) | (np.abs(value) > 2 ** 62)
         if bad.any():
             r = _first_bad_row(bad)
             raise DemonstrationError(f"{path}: line {lines[r]}, column {name!r}: {value[r]} "
-                                     "is not a whole number")
+                                     "is not a whole number (of at most 2^62)")
         return value.astype(np.int64)
 
     episode = whole("episode")

@@ -133,8 +133,12 @@ class Policy:
     def check_state(self, state) -> np.ndarray:
         """``state`` as a float array (..., 2n); ValueError when its shape is wrong or it holds
         NaN or inf."""
-        state = np.asarray(state)
         n2 = 2 * self.num_joints
+        try:
+            state = np.asarray(state)
+        except ValueError:
+            raise ValueError(f"state must be real numbers with {n2} entries per state, got a "
+                             f"ragged sequence {state!r}") from None
         if state.dtype.kind not in "biuf" or state.shape[-1:] != (n2,):
             raise ValueError(f"state must be real numbers with {n2} entries [q "
                              f"({self.num_joints}), v ({self.num_joints})] in its last axis, got "
@@ -248,8 +252,15 @@ class Policy:
         state = self.check_state(state)
         n = self.num_joints
         observation = state if self.observation == "state" else image
-        if self.observation == "image" and image is None:
-            raise ValueError(f"{self.path} is an image model: pass image=")
+        if self.observation == "image":
+            if image is None:
+                raise ValueError(f"{self.path} is an image model: pass image=")
+            images = len(self.check_image(image))
+            expected = (images,) if np.ndim(image) == 4 else ()
+            if state.shape[:-1] != expected:
+                raise ValueError(f"state has shape {state.shape} for "
+                                 f"{f'a batch of {images} images' if expected else 'one image'}"
+                                 f": give one state per image")
         if self.target == "law":
             params = self.family.unpack(self.law_parameters(observation))
             return self.family.action(params, state[..., :n], state[..., n:])

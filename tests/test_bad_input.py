@@ -343,3 +343,36 @@ def test_stale_partial_folders_of_dead_processes_are_removed(tmp_path):
     live.mkdir()
     remove_stale_partials(out)
     assert not stale.exists() and live.exists()
+
+
+def test_review_found_inputs_are_named_or_read(tmp_path, checkpoint):
+    from sdn_drake.demonstrations import read_csv
+    from sdn_drake.features import ImageEncoderSpec
+    from sdn_drake.laws import PidLawFamily
+    from sdn_drake.tasks.pendulum import PendulumPipelineConfig
+    rows = "q0,v0,u0,episode\n0,0,1,0\n1,0,1,0\n2,0,1,0\n"
+    bom = tmp_path / "excel.csv"
+    bom.write_text("\ufeff" + rows, encoding="utf-8")          # Excel's "CSV UTF-8"
+    assert len(read_csv(bom, period=0.05)) == 3
+    huge = tmp_path / "huge.csv"
+    huge.write_text(rows.replace("1,0,1,0\n2,0,1,0", "1,0,1,1e30\n2,0,1,1e30"))
+    with pytest.raises(DemonstrationError, match=r"line 3, column 'episode': 1e\+30 is not a whole"):
+        read_csv(huge, period=0.05)
+    with pytest.raises(DemonstrationError, match="time has no rows"):
+        Demonstrations(np.zeros((3, 2)), np.zeros((3, 1)), np.array(0.0), np.zeros(3, int))
+    with pytest.raises(ValueError, match="ragged sequence"):
+        sdn_drake.load(checkpoint).act([[1.0, 2.0], [3.0]])
+    with pytest.raises(ValueError, match=re.escape("PendulumPipelineConfig.seed must be in "
+                                                   "[0, 2^31)")):
+        PendulumPipelineConfig(seed=2 ** 40)
+    image_sdn = tmp_path / "image.npz"
+    save_model(SwitchingDensityNetwork(ImageEncoderSpec(image_size=16, channels=[4],
+                                                        kernels=[3], strides=[2], dense=8),
+                                       PidLawFamily(num_joints=2, learned=["reference"],
+                                                    fixed={"kp": [-1.0, -1.0]}), 2),
+               image_sdn)
+    policy = sdn_drake.load(image_sdn)
+    images = np.zeros((2, 16, 16, 3), np.uint8)
+    assert policy.action(np.zeros((2, 4)), images).shape == (2, 2)
+    with pytest.raises(ValueError, match=r"state has shape \(3, 4\) for a batch of 2 images"):
+        policy.action(np.zeros((3, 4)), images)

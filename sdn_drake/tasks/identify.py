@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from sdn_drake.checks import Checked, at_least
+from sdn_drake.checks import Checked, at_least, check_seed
 from sdn_drake.analysis.plant_modes import analyse_plant_modes
 from sdn_drake.config import config_to_dict
 from sdn_drake.demonstrations import DemonstrationError, Demonstrations
@@ -59,7 +59,7 @@ class IdentifyConfig(Checked):
     def validate(self):
         self.modes = checked_mode_count(self.modes)
         at_least(self, 1, "restarts")
-        at_least(self, 0, "seed")
+        check_seed(self)
         if self.selection.criterion == "closed_loop":
             raise ValueError("selection.criterion 'closed_loop' needs a closed loop of your plant "
                              "to score each K, which identify does not build; use 'heldout' or "

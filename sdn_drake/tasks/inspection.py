@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from sdn_drake.checks import Checked, at_least, positive
+from sdn_drake.checks import Checked, at_least, check_seed, positive
 from sdn_drake.analysis.arm import goal_certificates, goal_stability
 from sdn_drake.config import config_from_dict, config_to_dict
 from sdn_drake.demonstrations import Demonstrations
@@ -77,7 +77,7 @@ class InspectionPipelineConfig(Checked):
     execution: ExecutionConfig = field(default_factory=ExecutionConfig)
 
     def validate(self):
-        at_least(self, 0, "seed")
+        check_seed(self)
         at_least(self, 1, "num_seeds", "tours")
         positive(self, "closed_loop_tours")
 

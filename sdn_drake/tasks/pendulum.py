@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sdn_drake.checks import Checked, at_least, non_negative
+from sdn_drake.checks import Checked, at_least, check_seed, non_negative
 from sdn_drake.config import config_to_dict
 from sdn_drake.demonstrations import Demonstrations
 from sdn_drake.diagrams.pendulum import (PendulumClosedLoop, evaluate_closed_loop,
@@ -75,7 +75,7 @@ class PendulumPipelineConfig(Checked):
     execution: ExecutionConfig = field(default_factory=ExecutionConfig)
 
     def validate(self):
-        at_least(self, 0, "seed")
+        check_seed(self)
         at_least(self, 1, "num_seeds", "num_samples", "demo_episode_steps", "eval_episodes",
                  "restart_eval_episodes", "stability_episodes")
         non_negative(self, "action_noise", unit="N·m")

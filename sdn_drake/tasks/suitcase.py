@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from sdn_drake.checks import Checked, at_least, one_of, positive, require
+from sdn_drake.checks import Checked, at_least, check_seed, one_of, positive, require
 from sdn_drake.config import config_from_dict, config_to_dict
 from sdn_drake.demonstrations import Demonstrations
 from sdn_drake.diagrams.suitcase import (ACTION_SOURCES, DEFAULT_SUITCASE, LID_ANGLE,
@@ -210,7 +210,8 @@ class SuitcasePipelineConfig(Checked):
     execution: ExecutionConfig = field(default_factory=ExecutionConfig)
 
     def validate(self):
-        at_least(self, 0, "seed", "under_lip_demonstrations")
+        check_seed(self)
+        at_least(self, 0, "under_lip_demonstrations")
         at_least(self, 1, "num_seeds", "demonstrations", "trials")
         require(self, len(self.switch_distance) == 2, "switch_distance", "[low, high] rad")
         self.demonstration_noise()   # checks the range

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import mannwhitneyu
 
+from sdn_drake.checks import SEED_LIMIT
 from sdn_drake.config import config_from_dict
 from sdn_drake.demonstrations import Demonstrations
 from sdn_drake.diagrams.inspection import DEFAULT_INSPECTION
@@ -111,8 +112,8 @@ def run_inspection_sweep(out, repeats: int = 10, execution: ExecutionConfig | No
     unknown = [init for init in inits if init not in INITS]
     if unknown or not inits:
         raise SweepError(f"inits must be some of {list(INITS)}, got {list(inits)}")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise SweepError(f"seed must be a whole number >= 0, got {seed!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < SEED_LIMIT:
+        raise SweepError(f"seed must be a whole number in [0, 2^31), got {seed!r}")
     out = Path(out)
     manifest = out / "sweep_settings.json"
     if not manifest.is_file():                   # a sweep to resume (older ones lack the
