@@ -7,7 +7,8 @@ checks every field against its annotation (a whole number, a number, true or fal
 list of them, a nested config, or None where the annotation allows it; a field's
 ``metadata["expected"]`` words what it takes where the annotation does not), then runs the class's
 ``validate()``, which checks ranges with :func:`at_least`, :func:`positive`,
-:func:`non_negative` and :func:`one_of`. No Drake and no torch here: every layer uses it.
+:func:`non_negative`, :func:`one_of`, :func:`check_seed` and :func:`require`. No Drake and no
+torch here: every layer uses it.
 :class:`TrainingDiverged` is the error of a training run whose loss stopped being finite.
 """
 
@@ -24,7 +25,8 @@ from collections.abc import Mapping
 
 class TrainingDiverged(ValueError):
     """A training loss became NaN or infinite (raised by the training engine): the learning
-    rate is too large for the data, or the data's scale is (actions or states of 1e100, say).
+    rate is too large for the data, or the data's scale is too large (states or actions of
+    1e100, say).
     Here rather than beside the engine so that the command line can catch it without torch."""
 
 
