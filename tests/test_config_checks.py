@@ -4,10 +4,11 @@ from YAML, and names the class, the field and the value it refused."""
 import math
 import re
 
+import numpy as np
 import pytest
 
 from sdn_drake.analysis.saturated_certificate import SaturatedCertificateOptions
-from sdn_drake.config import ConfigError, config_from_yaml
+from sdn_drake.config import ConfigError, config_from_yaml, load_config
 from sdn_drake.features import ImageEncoderSpec, StateEncoderSpec
 from sdn_drake.laws import PidLawFamily
 from sdn_drake.models.experts import MixtureOfExpertsConfig
@@ -68,7 +69,6 @@ def test_tuples_for_list_fields_become_lists():
 
 
 def test_numpy_scalars_are_numbers():
-    np = pytest.importorskip("numpy")
     config = SdnConfig(epochs=np.int64(5), learning_rate=np.float32(0.01))
     assert config.epochs == 5
 
@@ -90,7 +90,6 @@ def test_a_family_learns_something_and_a_noise_range_is_finite():
 
 
 def test_a_binary_file_given_as_a_config_is_named(tmp_path):
-    from sdn_drake.config import load_config
     path = tmp_path / "model.npz"
     path.write_bytes(b"PK\x03\x04\xfb\x00binary")
     with pytest.raises(ConfigError, match=re.escape(f"{path}: not a text (YAML) file")):

@@ -116,8 +116,9 @@ def run_inspection_sweep(out, repeats: int = 10, execution: ExecutionConfig | No
         raise SweepError(f"seed must be a whole number in [0, 2^31), got {seed!r}")
     out = Path(out)
     manifest = out / "sweep_settings.json"
-    if not manifest.is_file():                   # a sweep to resume (older ones lack the
-        check_output_folder(out, force=None)     # marker): else never a user's folder
+    found = _sweep_settings(manifest) if manifest.is_file() else None   # a sweep to resume
+    if found is None:             # (older ones lack the marker): else never a user's folder
+        check_output_folder(out, force=None)
     runs = out / "runs"
     runs.mkdir(parents=True, exist_ok=True)
     mark_output_folder(out)
@@ -131,11 +132,9 @@ def run_inspection_sweep(out, repeats: int = 10, execution: ExecutionConfig | No
     wanted = {"epochs": epochs, "seed": seed,
               "dataset": str(dataset.relative_to(out.resolve()) if inside else dataset),
               "axes": ["init", "batch_size", "anneal", "regulariser"]}
-    if manifest.is_file():
-        found = _sweep_settings(manifest)
-        if _comparable(found, out) != _comparable(wanted, out):
-            raise SweepError(f"{out} holds a sweep with other settings ({found}); this one "
-                             f"asks for {wanted}. Resume with those settings or use a new --out")
+    if found is not None and _comparable(found, out) != _comparable(wanted, out):
+        raise SweepError(f"{out} holds a sweep with other settings ({found}); this one asks "
+                         f"for {wanted}. Resume with those settings or use a new --out")
     write_json(manifest, wanted)
     todo = [(str(runs / f"{name}_r{r}.json"), setting, seed + r)
             for name, setting in settings(batch_sizes, inits) for r in range(repeats)
