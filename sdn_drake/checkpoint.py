@@ -19,7 +19,7 @@ import numpy as np
 from sdn_drake.config import ConfigError, config_from_dict, config_to_dict
 from sdn_drake.features import ENCODER_SPECS, EncoderSpec, feature_dim
 from sdn_drake.files import atomic_write, read_npz
-from sdn_drake.laws import PidLawFamily
+from sdn_drake.families import LawFamily, family_from_dict
 
 FORMAT = "sdn-drake-checkpoint-v2"
 MODEL_KINDS = ("sdn", "mdn", "regressor")
@@ -38,14 +38,14 @@ class ModelDescription:
     Attributes:
         model: "sdn", "mdn" or "regressor".
         encoder: a StateEncoderSpec or ImageEncoderSpec.
-        family: the PID law family.
+        family: the law family (PID, or linear in its weights over features).
         num_modes: K of an SDN, or the components of an MDN (1 for a regressor).
         target: "law" (SDN; law-level baselines) or "action" (action-level baselines).
     """
 
     model: str
     encoder: EncoderSpec
-    family: PidLawFamily
+    family: LawFamily
     num_modes: int = 1
     target: str = "law"
 
@@ -87,14 +87,14 @@ class ModelDescription:
             spec = config_from_dict(ENCODER_SPECS[encoder["type"]],
                                     {k: v for k, v in encoder.items() if k != "type"},
                                     f"{source}: config.encoder")
-            family = config_from_dict(PidLawFamily, config["family"], f"{source}: config.family")
+            family = family_from_dict(config["family"], f"{source}: config.family")
         except ConfigError as err:
             raise CheckpointError(str(err)) from err
         return cls(model, spec, family, num_modes, target)
 
     def output_dim(self) -> int:
         """The encoder's output width."""
-        n, p, k = self.family.num_joints, self.family.num_learned, self.num_modes
+        n, p, k = self.family.num_actions, self.family.num_learned, self.num_modes
         if self.model == "sdn":
             return k
         per_component = 2 * n if self.target == "action" else p

@@ -132,17 +132,22 @@ def _data_at(data: dict, dotted: str):
     return data
 
 
-def load_config(schema: type[T], path) -> T:
-    """Reads a YAML config file (as printed by :func:`dump_config`)."""
+def read_config_text(path, what: str = "config") -> str:
+    """The text of a YAML file; ConfigError naming the file when it cannot be read or is not
+    text."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        return path.read_text(encoding="utf-8")
     except OSError as err:
-        raise ConfigError(f"{path}: cannot read the config file ({err.strerror})") from err
+        raise ConfigError(f"{path}: cannot read the {what} file ({err.strerror})") from err
     except UnicodeDecodeError as err:
         raise ConfigError(f"{path}: not a text (YAML) file: byte {err.start} is not UTF-8 "
                           f"(is it a checkpoint or data file?)") from err
-    return config_from_yaml(schema, text, str(path))
+
+
+def load_config(schema: type[T], path) -> T:
+    """Reads a YAML config file (as printed by :func:`dump_config`)."""
+    return config_from_yaml(schema, read_config_text(path), str(path))
 
 
 def dump_config(config) -> str:

@@ -30,8 +30,8 @@ _READABLE = (FORMAT, "sdn-drake-demonstrations-v1")
 _ARRAYS = ("states", "actions", "time", "episode", "teacher_mode", "images")
 _EXTRA = "extra."
 CSV_HELP = ("one row per control sample; header columns q0..q{n-1} (positions, rad or m), "
-            "v0..v{n-1} (velocities, rad/s or m/s), u0..u{n-1} (the action applied from this "
-            "sample to the next), episode (integer, rows of an episode contiguous), optional "
+            "v0..v{n-1} (velocities, rad/s or m/s), u0..u{m-1} (the action applied from this "
+            "sample to the next, one per actuator: m = n when every joint is actuated), episode (integer, rows of an episode contiguous), optional "
             "time (s, increasing within an episode; else pass period) and optional mode "
             "(the demonstrator's mode, for evaluation only)")
 _TIME_TOLERANCE = 1e-9
@@ -54,8 +54,9 @@ class Demonstrations:
 
     Attributes:
         states: (N, 2n) joint states [q, v] in Drake's order (rad, m; rad/s, m/s).
-        actions: (N, n) applied (saturated) actions in the law family's units (N·m, or
-            rad/s^2 for an acceleration-level law).
+        actions: (N, m) applied (saturated) actions in the law family's units (N·m, or
+            rad/s^2 for an acceleration-level law), one per actuator (m = n when fully
+            actuated).
         time: (N,) time within the episode, s, strictly increasing within an episode.
         episode: (N,) episode index; each episode's samples are contiguous.
         teacher_mode: (N,) the demonstrator's mode, or None (evaluation only).
@@ -82,6 +83,12 @@ class Demonstrations:
 
     @property
     def num_joints(self) -> int:
+        """n: the state is [q, v], 2n numbers."""
+        return self.states.shape[1] // 2
+
+    @property
+    def num_actions(self) -> int:
+        """m: one action per actuator (n for a fully actuated plant)."""
         return self.actions.shape[1]
 
     @property
@@ -105,10 +112,11 @@ class Demonstrations:
         if self.states.ndim != 2 or self.actions.ndim != 2:
             raise DemonstrationError(f"{source}: states and actions must be 2-D, got shapes "
                                      f"{self.states.shape} and {self.actions.shape}")
-        if self.states.shape[1] != 2 * self.actions.shape[1]:
-            raise DemonstrationError(f"{source}: states have {self.states.shape[1]} columns, "
-                                     f"expected 2 x {self.actions.shape[1]} (positions, "
-                                     "velocities)")
+        width, m = self.states.shape[1], self.actions.shape[1]
+        if width % 2 or width == 0 or not 1 <= m <= width // 2:
+            raise DemonstrationError(f"{source}: states have {width} columns and actions "
+                                     f"{m}: expected 2n state columns (n positions, n "
+                                     f"velocities) and 1 to n actions (one per actuator)")
         n_samples = len(self.states)
         if n_samples == 0:
             raise DemonstrationError(f"{source}: no samples")
@@ -302,11 +310,13 @@ def _csv_columns(path: Path, header: list[str]) -> tuple[int, dict[str, int]]:
               for letter in "qvu"}
     n = len(joints["q"])
     for letter, what in (("q", "positions"), ("v", "velocities"), ("u", "actions")):
-        if joints[letter] != list(range(n)) or n == 0:
+        count = len(joints[letter]) if letter == "u" else n
+        if joints[letter] != list(range(count)) or count == 0 or count > n:
             found = [letter + str(j) for j in joints[letter]]
+            many = ("one per actuator, at most as many as the q columns" if letter == "u"
+                    else "one per joint, as many as the q columns")
             raise DemonstrationError(f"{path}: {what} columns are {found}; expected "
-                                     f"{letter}0..{letter}{max(n - 1, 0)} (one per joint, as "
-                                     "many as the q columns)")
+                                     f"{letter}0..{letter}{max(count - 1, 0)} ({many})")
     if "episode" not in seen:
         raise DemonstrationError(f"{path}: no 'episode' column; expected {CSV_HELP}")
     return n, seen
@@ -384,7 +394,8 @@ def read_csv(path, period: float | None = None) -> Demonstrations:
     else:
         time = None
     states = np.stack([column(f"{x}{j}") for x in "qv" for j in range(n)], 1)
-    actions = np.stack([column(f"u{j}") for j in range(n)], 1)
+    actions = np.stack([column(name) for name in sorted(
+        (c for c in columns if c.startswith("u")), key=lambda c: int(c[1:]))], 1)
     mode = whole("mode") if "mode" in columns else None
     metadata = {"source": str(path), "format": "csv"}
     try:
@@ -476,18 +487,18 @@ def from_drake_logs(state_log, action_log, period: float, mode_log=None, start_t
         start_time: t_0 (s); default the first state sample.
         episode: the episode index of every sample.
     Raises:
-        DemonstrationError naming the log: sizes that do not fit (state 2n, action n), time
+        DemonstrationError naming the log: sizes that do not fit (state 2n, action m <= n), time
         that goes back, NaN, or logs that cover fewer than two control periods.
     """
     if not period > 0:
         raise DemonstrationError(f"period must be > 0 s, got {period}")
     t_state, states = _log_arrays(state_log, "state_log")
     t_action, actions = _log_arrays(action_log, "action_log")
-    n = actions.shape[1]
-    if states.shape[1] != 2 * n:
+    m = actions.shape[1]
+    if states.shape[1] % 2 or m > states.shape[1] // 2:
         raise DemonstrationError(f"state_log has {states.shape[1]} entries per sample, "
-                                 f"action_log {n}: expected 2 x {n} [q, v] (log the plant's "
-                                 "state output port)")
+                                 f"action_log {m}: expected 2n [q, v] (log the plant's state "
+                                 f"output port) and at most n actions")
     t0 = t_state[0] if start_time is None else float(start_time)
     end = min(t_state[-1], t_action[-1])
     count = int(np.floor((end - t0) / period + _TIME_TOLERANCE))      # full intervals

@@ -151,6 +151,11 @@ class PidLawFamily(Checked):
         return np.full(self.num_joints, float(self.action_limit))
 
     @property
+    def num_actions(self) -> int:
+        """m, the action's length: one per joint (a PID family is fully actuated)."""
+        return self.num_joints
+
+    @property
     def num_learned(self) -> int:
         """Length of one mode's packed parameter vector."""
         return self.num_joints * len(self.learned)
@@ -237,6 +242,18 @@ class PidLawFamily(Checked):
         """Saturated law output (N·m)."""
         return self.saturate(self.action_mean(params, q, v, history_sum, history_count))
 
+    def law_inputs(self, states, episode):
+        """What the law reads besides the state, for every sample: the integral history
+        (:func:`history_sums`) when the family has an integral term, else None."""
+        if not self.has_integral:
+            return None
+        return history_sums(np.asarray(states)[:, :self.num_joints], episode,
+                            self.integral_window)
+
+    def noise(self, log_noise) -> np.ndarray:
+        """The observation noise (N·m, or rad/s^2) of a mode's ``log_noise``."""
+        return np.exp(np.asarray(log_noise, float))
+
     # ------------------------------------------------------------------ torch evaluation
     def unpack_torch(self, packed):
         """Torch version of :meth:`unpack` (keeps gradients)."""
@@ -271,6 +288,15 @@ class PidLawFamily(Checked):
         mean = self.action_mean_torch(params, q, v, history_sum, history_count)
         return censored_normal_log_prob(mean, params["log_noise"], action,
                                         self.limit_vector).sum(-1)
+
+
+    def batch_log_likelihood_torch(self, params, states, actions, law_inputs=None):
+        """:meth:`log_likelihood_torch` of states ``[q, v]`` (..., 2n) and the law inputs of
+        :meth:`law_inputs` (as torch tensors: (history_sum, history_count), or None)."""
+        n = self.num_joints
+        history_sum, history_count = law_inputs if law_inputs is not None else (None, None)
+        return self.log_likelihood_torch(params, states[..., :n], states[..., n:], actions,
+                                         history_sum, history_count)
 
 
 def censored_normal_log_prob(mean, log_sigma, action, limit):

@@ -247,8 +247,8 @@ class Policy:
         return (mode if mode.ndim else int(mode)), params
 
     def action(self, state, image=None) -> np.ndarray:
-        """Saturated action (..., n) for state(s) (..., 2n) (and, for image models, the
-        matching image(s))."""
+        """Saturated action (..., m) for state(s) (..., 2n) (and, for image models, the
+        matching image(s)); m = n for a PID family."""
         state = self.check_state(state)
         n = self.num_joints
         observation = state if self.observation == "state" else image
@@ -271,8 +271,8 @@ class Policy:
                 return out
             finite = np.isfinite(limit)
             return np.where(finite, np.where(finite, limit, 0.0) * np.tanh(out), out)
-        k = self.num_modes
-        means = out[..., k:k + k * n].reshape(out.shape[:-1] + (k, n))
+        k, m = self.num_modes, self.family.num_actions
+        means = out[..., k:k + k * m].reshape(out.shape[:-1] + (k, m))
         best = out[..., :k].argmax(-1)
         return self.family.saturate(np.take_along_axis(means, best[..., None, None],
                                                        axis=-2)[..., 0, :])
@@ -285,7 +285,8 @@ class Policy:
         return self.action(state, image), self.mode(observation)
 
     def parameters(self, mode) -> dict[str, np.ndarray]:
-        """All law parameters (kp, kd, ki, reference, log_noise) of SDN mode ``mode``."""
+        """All law parameters of SDN mode ``mode``: kp, kd, ki, reference, log_noise (per
+        joint) for a PID family, every term's weights (per actuator) for a linear one."""
         if self.model != "sdn":
             raise ValueError(f"{self.path} is a {self.model} checkpoint: it has no modes")
         if isinstance(mode, bool) or not isinstance(mode, (int, np.integer)) \

@@ -47,8 +47,7 @@ def test_csv_reads_columns_in_any_order_and_round_trips(tmp_path):
 
 @pytest.mark.parametrize("edit, match", [
     (lambda r: [HEADER.replace("v1", "w1")] + r, r"unknown column 'w1' \(column 4\)"),
-    (lambda r: [HEADER.replace(",u1", "").replace("u0,", "u0,")] + [x.split(",", 6)[0] for x in r],
-     "actions columns are"),
+    (lambda r: [HEADER.replace("u0,", "u2,")] + r, "actions columns are"),
     (lambda r: [HEADER] + r[:2] + [r[2].replace("0.5", "abc", 1)] + r[3:],
      r"line 4, column 'u0': 'abc' is not a number"),
     (lambda r: [HEADER] + r[:4] + [r[4].replace("0.5", "nan", 1)] + r[5:],

@@ -1,20 +1,11 @@
 """The project's robot and scene descriptions, loaded by ``package://sdn_drake/...`` URLs."""
 
-from pathlib import Path
-
-from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 
-ASSETS = Path(__file__).resolve().parents[1] / "assets"
+from sdn_drake.model_files import ASSETS, parser_for
+
+__all__ = ["ASSETS", "ARM_URL", "parser_for", "load_arm"]
 ARM_URL = "package://sdn_drake/pr2_style_arm.sdf"
-
-
-def parser_for(plant: MultibodyPlant) -> Parser:
-    """A Parser for ``plant`` that resolves ``package://sdn_drake/`` to the shipped assets."""
-    parser = Parser(plant)
-    if not parser.package_map().Contains("sdn_drake"):
-        parser.package_map().Add("sdn_drake", str(ASSETS))
-    return parser
 
 
 def load_arm(plant: MultibodyPlant):
