@@ -15,11 +15,16 @@ from sdn_drake.checks import TrainingDiverged
 from sdn_drake.models.switching import TemperatureSchedule
 
 
-def shuffled_batches(num: int, batch_size: int, generator: torch.Generator):
+def shuffled_batches(num: int, batch_size: int, generator: torch.Generator,
+                     max_batches: int | None = None):
     """Shuffled index batches; an incomplete last batch is dropped (``drop_last``), since the
-    batch cross-entropy regulariser assumes a batch large enough to show every mode."""
+    batch cross-entropy regulariser assumes a batch large enough to show every mode. With
+    ``max_batches`` only the first that many of the epoch's batches (a random part of the
+    data, another each epoch)."""
     order = torch.randperm(num, generator=generator)
     stop = max(num - num % batch_size, min(num, batch_size))
+    if max_batches is not None:
+        stop = min(stop, max_batches * batch_size)
     for i in range(0, stop, batch_size):
         yield order[i:i + batch_size]
 
@@ -47,7 +52,8 @@ def flushing_denormals():
 def fit(model: torch.nn.Module, batch_loss: Callable, num_samples: int, *, epochs: int,
         batch_size: int, learning_rate: float, learning_rate_decay: bool,
         generator: torch.Generator, temperature: TemperatureSchedule | None = None,
-        after_epoch: Callable[[], dict] | None = None, progress: str | None = None) -> dict:
+        after_epoch: Callable[[], dict] | None = None, progress: str | None = None,
+        steps_per_epoch: int | None = None) -> dict:
     """Trains ``model`` in place and returns its history.
 
     Args:
@@ -56,6 +62,8 @@ def fit(model: torch.nn.Module, batch_loss: Callable, num_samples: int, *, epoch
         temperature: the Gumbel-softmax schedule (None for models without a switch).
         after_epoch: called in eval mode after every epoch; its dict entries are logged.
         progress: a tqdm label, or None for no bar.
+        steps_per_epoch: at most this many Adam steps per epoch (None: one pass over the
+            data), so that the budget, epochs x steps, does not grow with the samples.
     Returns:
         history: per-epoch lists (each term's batch mean, ``temperature``, after_epoch's
         entries) and ``seconds``.
@@ -73,7 +81,7 @@ def fit(model: torch.nn.Module, batch_loss: Callable, num_samples: int, *, epoch
             tau = None if temperature is None else temperature(epoch, epochs)
             model.train()
             sums, batches = defaultdict(float), 0
-            for idx in shuffled_batches(num_samples, batch_size, generator):
+            for idx in shuffled_batches(num_samples, batch_size, generator, steps_per_epoch):
                 loss, terms = batch_loss(idx, tau)
                 optimiser.zero_grad()
                 loss.backward()

@@ -161,7 +161,7 @@ def fit_mixture_of_experts(demos: Demonstrations, family: PidLawFamily,
 
     def expert_log_likelihoods():
         return table_log_likelihoods(likelihood_family, experts.T, data.states, data.actions,
-                                     data.history)
+                                     data.law_inputs)
 
     def penalty():
         return 0.5 * config.gate_l2 * (gate.weight ** 2).sum()

@@ -2,17 +2,25 @@
 
 What a good start is depends on what the family learns, not on what the switch reads:
 
-- ``"local_fit"`` (gains learned, reference fixed): K laws that are each right somewhere.
-  The law is fitted by least squares around random anchor states (their nearest
-  demonstrations in standardised state-feature space), and K candidates are picked greedily,
-  each explaining the most demonstrations the others do not.
+- ``"local_fit"`` (PID gains learned around a fixed reference; any linear family): K laws that
+  are each right somewhere. The law is fitted by least squares around random anchor states
+  (their nearest demonstrations in standardised state-feature space), and K candidates are
+  picked greedily, each explaining the most demonstrations the others do not.
+- ``"local_affine"`` (PID gains and references learned together): the same, with the local fit
+  affine, u = kp (q - q_anchor) + kd v + c per joint: the reference is q_anchor - c / kp
+  (c / (kp + ki dt L) with an integral term), so several setpoints with unknown gains start
+  from where the demonstrations imply them.
 - ``"implied_goals"`` (reference learned, gains fixed and non-zero): with known gains every
   demonstration implies a goal, mu = q - (u - kd v) / kp; k-means++ and Lloyd iterations on
   those (the best of several seedings) give K goals.
-- ``"random"``: gains ~ N(0, init_gain_std^2), references at demonstrated positions.
+- ``"fixed_laws"`` (only the noise learned): every mode starts at the family's fixed law.
+- ``"random"``: gains ~ N(0, init_gain_std^2), references at demonstrated positions; only when
+  asked for (``init: random``).
 
-Noise, where learned, starts at ``init_noise`` (N·m). ``"auto"`` picks the first strategy that
-fits the family. Only states and actions are used, never the teacher's mode labels.
+Noise, where learned, starts at ``init_noise`` (N·m), or for a linear family's local fits at
+each law's residual spread (at least the family's ``min_noise``). ``"auto"`` picks the strategy that fits
+the family; no start falls back to another: one that cannot fit K laws raises
+:class:`StartError`. Only states and actions are used, never the teacher's mode labels.
 """
 
 import math
@@ -22,9 +30,24 @@ import torch
 from sdn_drake.checks import at_least, one_of, positive, require
 from sdn_drake.features import state_features
 from sdn_drake.laws import PidLawFamily, wrap_angle
+from sdn_drake.linear_laws import LinearLawFamily, PFL_BIAS, PFL_PREFIX, law_mean
 from sdn_drake.models.encoders import standardisation
 
-STRATEGIES = ("auto", "local_fit", "implied_goals", "random")
+STRATEGIES = ("auto", "local_fit", "local_affine", "implied_goals", "fixed_laws", "random")
+STRATEGY_TEXT = {
+    "local_fit": "local least-squares fits of each law around random anchor states, the K "
+                 "that explain the most demonstrations picked greedily",
+    "local_affine": "local affine least-squares fits (gains and setpoint) around random "
+                    "anchor states, the K that explain the most demonstrations picked greedily",
+    "implied_goals": "k-means of the goals the demonstrations imply with the fixed gains",
+    "fixed_laws": "the family's fixed law in every mode (only the noise is learned)",
+    "random": "random gains and references at demonstrated positions (init: random)",
+}
+"""What each start does, in words (the reports')."""
+
+
+class StartError(ValueError):
+    """A label-free start that cannot give K laws from these demonstrations."""
 
 
 def check_settings(settings):
@@ -41,44 +64,76 @@ def check_settings(settings):
 _GAINS = ("kp", "kd", "ki")
 
 
-def applicable_strategy(family: PidLawFamily, requested: str) -> str:
-    """The strategy ``requested`` resolves to for ``family`` (ValueError if it cannot apply)."""
+def _auto_strategy(family) -> str:
+    learned = [name for name in family.learned if name != "log_noise"]
+    if not learned:
+        return "fixed_laws"
+    if isinstance(family, LinearLawFamily):
+        return "local_fit"
     gains_learned = any(name in family.learned for name in _GAINS)
-    local = gains_learned and "reference" not in family.learned
-    implied = ("reference" in family.learned and not gains_learned
-               and bool(all(family.default("kp") != 0)))
-    if requested == "auto":
-        return "local_fit" if local else "implied_goals" if implied else "random"
-    if requested == "local_fit" and not local:
-        raise ValueError("init 'local_fit' needs a family that learns gains with a fixed "
-                         "reference")
-    if requested == "implied_goals" and not implied:
-        raise ValueError("init 'implied_goals' needs a family that learns the reference with "
-                         "fixed, non-zero proportional gains")
+    if "reference" not in family.learned:
+        return "local_fit"
+    if gains_learned:
+        return "local_affine"
+    if not bool(all(family.default("kp") != 0)):
+        raise StartError("the family learns the reference with kp fixed at 0 on some joint, "
+                         "where the reference does not enter the law; learn kp too, or fix "
+                         "the reference")
+    return "implied_goals"
+
+
+def applicable_strategy(family, requested: str) -> str:
+    """The strategy ``requested`` resolves to for ``family`` (ValueError if it cannot apply)."""
     if requested not in STRATEGIES:
         raise ValueError(f"init must be one of {STRATEGIES}, got {requested!r}")
+    if requested == "random":
+        return requested
+    if requested == "auto":
+        return _auto_strategy(family)
+    try:
+        fits = _auto_strategy(family) == requested
+    except StartError:
+        fits = False
+    if not fits:
+        needs = {"local_fit": "a family that learns gains with a fixed reference (or a linear "
+                              "family)",
+                 "local_affine": "a PID family that learns gains and the reference together",
+                 "implied_goals": "a family that learns the reference with fixed, non-zero "
+                                  "proportional gains",
+                 "fixed_laws": "a family that learns only the noise"}[requested]
+        raise ValueError(f"init {requested!r} needs {needs}")
     return requested
 
 
-def initial_mode_parameters(family: PidLawFamily, states, actions, num_modes: int, settings,
-                            generator: torch.Generator) -> torch.Tensor:
+def initial_mode_parameters(family, states, actions, num_modes: int, settings,
+                            generator: torch.Generator, law_inputs=None) -> torch.Tensor:
     """(K, P) packed law parameters to start the bias-free layer from.
 
     ``settings`` holds ``init``, ``init_gain_std``, ``init_noise``, ``init_neighbours`` and
-    ``init_candidates`` (an :class:`~sdn_drake.models.training.SdnConfig`).
+    ``init_candidates`` (an :class:`~sdn_drake.models.training.SdnConfig`); ``law_inputs`` are
+    the family's (:class:`~sdn_drake.models.training.TrainingData`), needed by linear families
+    and integral terms. Raises StartError when the start cannot fit K laws.
     """
     strategy = applicable_strategy(family, settings.init)
+    if isinstance(family, LinearLawFamily):
+        return _linear_start(family, states, actions, num_modes, settings, generator,
+                             law_inputs, strategy)
     n, k = family.num_joints, num_modes
     local = goals = None
     if strategy == "local_fit":
         local = local_law_fit(family, states, actions, k, settings, generator)
+    elif strategy == "local_affine":
+        local = local_law_fit(family, states, actions, k, settings, generator, affine=True,
+                              law_inputs=law_inputs)
     elif strategy == "implied_goals":
         goals = goal_clusters(family, implied_references(family, states, actions), k,
                               generator)
     columns = []
     for name in family.learned:
         if name == "reference":
-            if goals is None:
+            if local is not None:
+                columns.append(torch.stack([law["reference"] for law in local]))
+            elif goals is None:
                 picks = torch.randint(len(states), (k,), generator=generator)
                 columns.append(states[picks, :n])
             else:
@@ -180,60 +235,100 @@ def _fixed_parameters(family: PidLawFamily, dtype) -> dict:
     return {name: value[0] for name, value in params.items()}
 
 
-def _least_squares(design: torch.Tensor, target: torch.Tensor) -> torch.Tensor | None:
-    """argmin_x |design x - target|^2 through the normal equations, None when design's
-    columns are linearly dependent. The Gram matrix is summed elementwise, which gives the
-    same bits at every call: LAPACK's least squares on the tall matrix (MKL's) did not (its
-    results moved by ~1e-16 with the arrays' memory addresses, and training carried that to
-    the printed digits of the pendulum's certificate). A few neighbours' (kp, kd) columns are
-    well conditioned enough for this."""
+def _least_squares(design: torch.Tensor, target: torch.Tensor,
+                   ridge: float = 0.0) -> torch.Tensor | None:
+    """argmin_x |design x - target|^2 (+ ridge * trace-scaled |x|^2) through the normal
+    equations, None when design's columns are linearly dependent. The Gram matrix is summed
+    elementwise, which gives the same bits at every call: LAPACK's least squares on the tall
+    matrix (MKL's) did not (its results moved by ~1e-16 with the arrays' memory addresses, and
+    training carried that to the printed digits of the pendulum's certificate). A few
+    neighbours' (kp, kd) columns are well conditioned enough for this; the linear families'
+    wider designs add a small ridge."""
     gram = (design[:, :, None] * design[:, None, :]).sum(0)
+    if ridge:
+        gram = gram + ridge * torch.diagonal(gram).mean() * torch.eye(len(gram),
+                                                                      dtype=gram.dtype)
     solution, info = torch.linalg.solve_ex(gram, (design * target[:, None]).sum(0))
     return solution if int(info) == 0 and torch.isfinite(solution).all() else None
 
 
-def _local_gain_fit(family: PidLawFamily, states, actions, neighbours: torch.Tensor):
-    """Least-squares gains (kp, kd per joint) of the law on unsaturated neighbours, with the
-    family's fixed reference, and the residual spread (N·m); None when too few samples are
-    unsaturated or their columns are linearly dependent."""
+def _fit_varying_columns(design: torch.Tensor, target: torch.Tensor, solve):
+    """``solve(design, target)`` on the columns that are not all zero; a column that is (a
+    state that never varies near the anchor) gets the minimum-norm weight 0, which the
+    identification's doubts then name as undetermined. None where ``solve`` gives None."""
+    varying = design.abs().amax(0) > 0
+    if bool(varying.all()):
+        return solve(design, target)
+    solution = torch.zeros(design.shape[1], dtype=design.dtype)
+    if bool(varying.any()):
+        part = solve(design[:, varying], target)
+        if part is None:
+            return None
+        solution[varying] = part
+    return solution
+
+
+def _local_gain_fit(family: PidLawFamily, states, actions, neighbours: torch.Tensor,
+                    affine: bool = False, history=None):
+    """Least-squares gains (kp, kd, and ki with an integral term, per joint) of the law on
+    unsaturated neighbours, with the family's fixed reference or (``affine``) the reference
+    fitted too, and the residual spread (N·m); None when too few samples are unsaturated or
+    their columns are linearly dependent."""
     n = family.num_joints
     limits = family.limit_vector
     fixed = _fixed_parameters(family, states.dtype)
     q, v, u = states[neighbours, :n], states[neighbours, n:], actions[neighbours]
-    e = q - fixed["reference"]
     wrap = torch.as_tensor(family.wrap_mask)
+    # The affine fit measures positions from the first neighbour (the anchor): e = q - anchor.
+    origin = q[0] if affine else fixed["reference"]
+    e = q - origin
     e = torch.where(wrap, wrap_angle(e), e)
-    gains, residuals = {}, []
+    names = [name for name in _GAINS if name in family.learned
+             and (name != "ki" or family.has_integral)] if affine or family.has_integral         else [name for name in ("kp", "kd") if name in family.learned]
+    integral = None
+    if family.has_integral and history is not None:
+        total, count = history[0][neighbours], history[1][neighbours]
+        integral = family.dt * (total - count[:, None] * origin)
+    gains, residuals, references = {}, [], origin.clone()
     for j in range(n):
         keep = torch.ones(len(u), dtype=torch.bool) if limits is None else (
             u[:, j].abs() < limits[j] - 1e-6)
-        names = [name for name in ("kp", "kd") if name in family.learned]
-        if keep.sum() < 2 * len(names) or not names:
+        if keep.sum() < 2 * (len(names) + affine) or not (names or affine):
             return None
         columns = {"kp": e[keep, j], "kd": v[keep, j]}
-        design = torch.stack([columns[name] for name in names], 1)
+        if integral is not None:
+            columns["ki"] = integral[keep, j]
+        used = [name for name in names if name in columns]
+        design = [columns[name] for name in used]
+        if affine:
+            design.append(torch.ones(int(keep.sum()), dtype=states.dtype))
+        design = torch.stack(design, 1)
         target = u[keep, j] - sum(fixed[name][j] * columns[name]
-                                  for name in ("kp", "kd") if name not in names)
-        solution = _least_squares(design, target)
+                                  for name in columns if name not in used)
+        solution = _fit_varying_columns(design, target, _least_squares)
         if solution is None:
             return None
         residuals.append(target - design @ solution)
-        for name, value in zip(names, solution):
+        for name, value in zip(used, solution):
             gains.setdefault(name, fixed[name].clone())[j] = value
+        if affine:
+            kp = gains["kp"][j] if "kp" in gains else fixed["kp"][j]
+            ki = gains["ki"][j] if "ki" in gains else fixed["ki"][j]
+            stiffness = kp + ki * family.dt * family.integral_window
+            if abs(float(stiffness)) > 1e-9:
+                references[j] = origin[j] - solution[-1] / stiffness
+    if affine:
+        gains["reference"] = torch.where(wrap, wrap_angle(references), references)
     spread = float(torch.cat(residuals).abs().median()) * 1.4826 + 1e-9   # robust std
     return gains, spread
 
 
-def _explained(family: PidLawFamily, states, actions, gains, tolerance):
-    """Which samples a candidate law explains: within ``tolerance`` of an unsaturated action,
-    or beyond the limit on the side of a saturated one."""
-    n = family.num_joints
-    params = _fixed_parameters(family, states.dtype)
-    params.update(gains)
-    mean = family.action_mean_torch(params, states[:, :n], states[:, n:])
+def _explained(mean, actions, limit, tolerance):
+    """Which samples a candidate law's mean explains: within ``tolerance`` of an unsaturated
+    action, or beyond the limit on the side of a saturated one."""
     ok = (mean - actions).abs() <= tolerance
-    if family.limit_vector is not None:
-        limit = torch.as_tensor(family.limit_vector, dtype=states.dtype)
+    if limit is not None:
+        limit = torch.as_tensor(limit, dtype=actions.dtype)
         upper = actions >= limit - 1e-6
         lower = actions <= -limit + 1e-6
         ok = torch.where(upper, mean >= limit - tolerance, ok)
@@ -241,28 +336,29 @@ def _explained(family: PidLawFamily, states, actions, gains, tolerance):
     return ok.all(-1)
 
 
-def local_law_fit(family: PidLawFamily, states, actions, num_modes: int, settings,
-                  generator: torch.Generator):
-    """K gain dicts, each a law fitted around one of ``init_candidates`` anchors and picked
-    greedily to explain the most demonstrations; None when fewer than K could be fitted."""
+def _pid_mean(family: PidLawFamily, states, gains, history):
+    n = family.num_joints
+    params = _fixed_parameters(family, states.dtype)
+    params.update(gains)
+    total, count = history if history is not None else (None, None)
+    return family.action_mean_torch(params, states[:, :n], states[:, n:], total, count)
+
+
+def _neighbourhoods(family, states, settings, generator):
+    """The nearest ``init_neighbours`` demonstrations (standardised state features) of each
+    of ``init_candidates`` random anchors, the anchor first."""
     mean, std = standardisation(states, family.wrap_mask)
     features = (state_features(states, family.wrap_mask) - mean) / std
     anchors = torch.randint(len(states), (settings.init_candidates,), generator=generator)
-    candidates, spreads = [], []
     for anchor in anchors:
         d2 = ((features - features[anchor]) ** 2).sum(-1)
-        neighbours = torch.topk(-d2, min(settings.init_neighbours, len(states))).indices
-        fit = _local_gain_fit(family, states, actions, neighbours)
-        if fit is not None:
-            gains, spread = fit
-            candidates.append(gains)
-            spreads.append(spread)
-    if len(candidates) < num_modes:
-        return None
-    tolerance = 3.0 * float(torch.tensor(spreads).median())
-    explained = torch.stack([_explained(family, states, actions, g, tolerance)
-                             for g in candidates])                      # (C, N)
-    covered = torch.zeros(len(states), dtype=torch.bool)
+        yield torch.topk(-d2, min(settings.init_neighbours, len(states))).indices
+
+
+def _greedy_cover(explained: torch.Tensor, num_modes: int) -> list[int]:
+    """K candidates (rows of ``explained`` (C, N)), each explaining the most samples the
+    earlier picks do not."""
+    covered = torch.zeros(explained.shape[1], dtype=torch.bool)
     chosen = []
     for _ in range(num_modes):
         gain = (explained & ~covered).sum(-1)
@@ -271,4 +367,217 @@ def local_law_fit(family: PidLawFamily, states, actions, num_modes: int, setting
         best = int(gain.argmax())
         chosen.append(best)
         covered |= explained[best]
-    return [candidates[c] for c in chosen]
+    return chosen
+
+
+def _too_few(fitted: int, num_modes: int, settings) -> StartError:
+    return StartError(f"the local least-squares start fitted a law around only {fitted} of "
+                      f"{settings.init_candidates} anchor states, fewer than the {num_modes} "
+                      f"modes (too few unsaturated demonstrations near them, or their "
+                      f"features do not vary): raise init_candidates or init_neighbours, or "
+                      f"ask for init: random")
+
+
+def local_law_fit(family: PidLawFamily, states, actions, num_modes: int, settings,
+                  generator: torch.Generator, affine: bool = False, law_inputs=None):
+    """K gain dicts (with ``reference`` when ``affine``), each a law fitted around one of
+    ``init_candidates`` anchors and picked greedily to explain the most demonstrations;
+    StartError when fewer than K could be fitted."""
+    candidates, spreads = [], []
+    for neighbours in _neighbourhoods(family, states, settings, generator):
+        fit = _local_gain_fit(family, states, actions, neighbours, affine, law_inputs)
+        if fit is not None:
+            gains, spread = fit
+            candidates.append(gains)
+            spreads.append(spread)
+    if len(candidates) < num_modes:
+        raise _too_few(len(candidates), num_modes, settings)
+    tolerance = 3.0 * float(torch.tensor(spreads).median())
+    explained = torch.stack([_explained(_pid_mean(family, states, g, law_inputs), actions,
+                                        family.limit_vector, tolerance)
+                             for g in candidates])                      # (C, N)
+    return [candidates[c] for c in _greedy_cover(explained, num_modes)]
+
+
+# --------------------------------------------------------------------------- linear families
+_LINEAR_RIDGE = 1e-9
+"""The local fits' ridge, relative to the Gram matrix's mean diagonal: it settles the weights
+of features that a small neighbourhood cannot tell apart, and changes no well-posed fit."""
+
+
+def _linear_design(family: LinearLawFamily, law_inputs, index):
+    """(design (B, m, W), fixed part (B, m)) of the law at samples ``index``: u = design w +
+    fixed, w the learned weights but the noise, in packing order."""
+    direct, pfl, gain, bias = (None if a is None else a[index] for a in law_inputs)
+    batch, m = len(index), family.num_actions
+    blocks, fixed = [], torch.zeros(batch, m, dtype=direct.dtype if direct is not None
+                                    else pfl.dtype)
+    eye = torch.eye(m, dtype=fixed.dtype)
+    for term in family.terms[:-1]:                     # every term but log_noise
+        if term in family.features:
+            value = direct[:, family.features.index(term)]
+            block = value[:, None, None] * eye                         # (B, m, m)
+        elif term == PFL_BIAS:
+            block = bias[:, :, None] * eye
+        else:
+            value = pfl[:, family.pfl_features.index(term[len(PFL_PREFIX):])]
+            block = gain * value[:, None, None]                        # u_a = sum_b A_ab w_b
+        if term in family.fixed:
+            fixed = fixed + (block * torch.as_tensor(family.default(term))).sum(-1)
+        else:
+            blocks.append(block)
+    return torch.cat(blocks, -1), fixed
+
+
+def _linear_mean(family: LinearLawFamily, law_inputs, weights: torch.Tensor):
+    """The law's mean at every sample for learned weights (noise excluded) ``weights``."""
+    params = family.unpack_torch(torch.cat([weights, torch.zeros(
+        family.num_learned - len(weights), dtype=weights.dtype)]))
+    return law_mean(family, params, law_inputs)
+
+
+def _linear_start(family: LinearLawFamily, states, actions, num_modes, settings, generator,
+                  law_inputs, strategy):
+    m, k = family.num_actions, num_modes
+    noise_learned = "log_noise" in family.learned
+    width = family.num_learned - (m if noise_learned else 0)
+    noise = torch.full((k, m), settings.init_noise, dtype=states.dtype)
+    if strategy == "random":
+        table = settings.init_gain_std * torch.randn(k, width, generator=generator,
+                                                     dtype=states.dtype)
+    elif strategy == "fixed_laws":
+        table = torch.zeros(k, 0, dtype=states.dtype)
+    else:
+        weights, spreads = _linear_local_fit(family, states, actions, k, settings, generator,
+                                             law_inputs)
+        table = torch.stack(weights)
+        noise = torch.stack(spreads).clamp_min(family.min_noise)
+    if noise_learned:
+        table = torch.cat([table, torch.log(noise)], 1)
+    return table
+
+
+def _linear_local_fit(family: LinearLawFamily, states, actions, num_modes, settings, generator,
+                      law_inputs):
+    """(K learned weight vectors (noise excluded), K per-actuator noise spreads): least-squares
+    fits of the law on the unsaturated actions around anchors, the K that best explain the
+    demonstrations picked greedily (:func:`_likelihood_cover`), refined by
+    :func:`_refit_assigned`; each law's spread is that of its residuals on the samples it
+    explains best (the noise's start)."""
+    limits = family.limit_vector
+    candidates, spreads = [], []
+    for neighbours in _neighbourhoods(family, states, settings, generator):
+        design, fixed = _linear_design(family, law_inputs, neighbours)
+        keep = _unsaturated(actions[neighbours], limits)
+        rows, wanted = design[keep], (actions[neighbours] - fixed)[keep]
+        if len(rows) < 2 * design.shape[-1]:
+            continue
+        solution = _scaled_least_squares(rows, wanted)
+        if solution is None:
+            continue
+        candidates.append(solution)
+        spreads.append(float((wanted - rows @ solution).abs().median()) * 1.4826)
+    if len(candidates) < num_modes:
+        raise _too_few(len(candidates), num_modes, settings)
+    residuals = torch.stack([_censored_residual(_linear_mean(family, law_inputs, w), actions,
+                                                limits) for w in candidates])       # (C, N)
+    chosen = _likelihood_cover(residuals, torch.tensor(spreads).clamp_min(family.min_noise),
+                               actions, num_modes)
+    weights = [candidates[c] for c in chosen]
+    every = torch.arange(len(states))
+    design, fixed = _linear_design(family, law_inputs, every)
+    target = actions - fixed
+    unsaturated = _unsaturated(actions, limits)
+
+    def refit(rows):
+        keep = unsaturated[rows]
+        return _scaled_least_squares(design[rows][keep], target[rows][keep])
+
+    def residual(w):
+        return _censored_residual(_linear_mean(family, law_inputs, w), actions, limits)
+    weights, assignment = _refit_assigned(weights, residual, refit)
+    spreads = []
+    for k, w in enumerate(weights):
+        # each actuator's robust spread on the law's unsaturated samples: the noise's start
+        mean = _linear_mean(family, law_inputs, w)
+        mine = (assignment == k)[:, None] & unsaturated
+        spreads.append(torch.stack([
+            (actions[mine[:, a], a] - mean[mine[:, a], a]).abs().median() * 1.4826
+            if mine[:, a].sum() >= 2 else torch.tensor(settings.init_noise, dtype=mean.dtype)
+            for a in range(family.num_actions)]))
+    return weights, spreads
+
+
+def _unsaturated(actions, limits):
+    """(N, m) bool: the actions strictly inside the actuator limits."""
+    if limits is None:
+        return torch.ones_like(actions, dtype=torch.bool)
+    return actions.abs() < torch.as_tensor(limits, dtype=actions.dtype) - 1e-6
+
+
+def _censored_residual(mean, actions, limits):
+    """(N,) residual of a law's mean against the actions, summed over actuators: |u - mean|,
+    and at a limit how far the mean falls short of it (0 beyond it: a censored observation)."""
+    residual = (mean - actions).abs()
+    if limits is not None:
+        limit = torch.as_tensor(limits, dtype=actions.dtype)
+        upper, lower = actions >= limit - 1e-6, actions <= -limit + 1e-6
+        residual = torch.where(upper, (limit - mean).clamp_min(0), residual)
+        residual = torch.where(lower, (mean + limit).clamp_min(0), residual)
+    return residual.sum(-1)
+
+
+def _scaled_least_squares(design, target):
+    """:func:`_least_squares` on columns scaled to unit RMS (a small ridge on the scaled
+    problem), an all-zero column weighted 0 (:func:`_fit_varying_columns`); None where the
+    fit is not finite."""
+    def solve(columns, wanted):
+        scale = columns.pow(2).mean(0).sqrt()
+        solution = _least_squares(columns / scale, wanted, _LINEAR_RIDGE)
+        return None if solution is None else solution / scale
+    return _fit_varying_columns(design, target, solve)
+
+
+def _likelihood_cover(residuals, spreads, actions, num_modes: int) -> list[int]:
+    """K candidates picked greedily, each adding the most log-likelihood to the samples'
+    best explanation so far: a sample's log-likelihood under candidate c is that of a
+    Gaussian of the candidate's spread at its residual, and never less than under one broad
+    Gaussian of the actions' spread (so an outlier costs a candidate a bounded amount)."""
+    sigma = spreads[:, None]
+    log_likelihood = -0.5 * (residuals / sigma) ** 2 - torch.log(sigma)
+    broad = actions.std(0).sum().clamp_min(1e-12)
+    best = torch.full((residuals.shape[1],), float(-0.5 * 9.0 - torch.log(broad)),
+                      dtype=residuals.dtype)
+    chosen = []
+    for _ in range(num_modes):
+        gain = torch.maximum(log_likelihood, best).sum(-1)
+        if chosen:
+            gain[chosen] = -torch.inf
+        pick = int(gain.argmax())
+        chosen.append(pick)
+        best = torch.maximum(best, log_likelihood[pick])
+    return chosen
+
+
+REFIT_ROUNDS = 20
+
+
+def _refit_assigned(laws: list, residual, refit):
+    """(laws, assignment): rounds of hard-assignment refits (k-planes regression): every
+    sample goes to the law of least residual, every law is refitted by least squares on its
+    samples, until no sample changes law (at most :data:`REFIT_ROUNDS`). A law left with too
+    few samples to refit keeps its fit. ``residual(law)`` -> (N,); ``refit(rows)`` -> a law
+    or None."""
+    assignment = None
+    for _ in range(REFIT_ROUNDS):
+        new = torch.stack([residual(law) for law in laws]).argmin(0)
+        if assignment is not None and torch.equal(new, assignment):
+            break
+        assignment = new
+        for k in range(len(laws)):
+            rows = torch.nonzero(assignment == k).flatten()
+            if len(rows) >= 2 * len(laws[k]):
+                fitted = refit(rows)
+                if fitted is not None:
+                    laws[k] = fitted
+    return laws, torch.stack([residual(law) for law in laws]).argmin(0)

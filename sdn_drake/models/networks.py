@@ -1,7 +1,7 @@
 """The learned models: the switching density network and its two baselines, on any encoder.
 
 Every model is an encoder (:mod:`sdn_drake.models.encoders`: state MLP or image CNN) followed by a
-head, and every model has ``log_likelihood(observations, states, actions, history)``: the
+head, and every model has ``log_likelihood(observations, states, actions, law_inputs)``: the
 per-sample log-likelihood of the demonstrated actions, the quantity all of them are trained on
 (the FC regressor of actions, trained by squared error, is the one exception).
 
@@ -33,22 +33,26 @@ def mixture_log_likelihood(log_weights, component_log_likelihoods):
     return torch.logsumexp(log_weights + component_log_likelihoods, dim=-1)
 
 
-def law_log_likelihood(family: PidLawFamily, states, actions, packed, history=None):
-    """Log-likelihood of ``actions`` (..., n) at ``states`` (..., 2n) under the laws with packed
-    parameters ``packed`` (..., P), summed over joints; the leading axes broadcast.
-    ``history`` = (history_sum (..., n), history_count (...)) for families with an integral
-    term."""
-    n = family.num_joints
-    history_sum, history_count = history if history is not None else (None, None)
-    return family.log_likelihood_torch(family.unpack_torch(packed), states[..., :n],
-                                       states[..., n:], actions, history_sum, history_count)
+def law_log_likelihood(family, states, actions, packed, law_inputs=None):
+    """Log-likelihood of ``actions`` (..., m) at ``states`` (..., 2n) under the laws with
+    packed parameters ``packed`` (..., P), summed over actuators; the leading axes broadcast.
+    ``law_inputs``: what the family's law reads besides the state (see
+    :class:`~sdn_drake.models.training.TrainingData`)."""
+    return family.batch_log_likelihood_torch(family.unpack_torch(packed), states, actions,
+                                             law_inputs)
 
 
-def table_log_likelihoods(family: PidLawFamily, table, states, actions, history=None):
+def _per_mode(law_inputs):
+    """Law inputs given a mode axis (after the sample axis), to broadcast over K laws."""
+    return None if law_inputs is None else tuple(None if a is None else a[:, None]
+                                                 for a in law_inputs)
+
+
+def table_log_likelihoods(family, table, states, actions, law_inputs=None):
     """(B, K) log-likelihood of every sample under every row of the (K, P) parameter table
     (one broadcast evaluation of all K laws)."""
-    hist = None if history is None else (history[0][:, None], history[1][:, None])
-    return law_log_likelihood(family, states[:, None], actions[:, None], table[None], hist)
+    return law_log_likelihood(family, states[:, None], actions[:, None], table[None],
+                              _per_mode(law_inputs))
 
 
 def _check_target(target: str):
@@ -93,16 +97,16 @@ class SwitchingDensityNetwork(nn.Module):
         """(K, P) packed parameters of every mode."""
         return self.mode_parameters.weight.detach().T.clone()
 
-    def mode_log_likelihoods(self, states, actions, history=None):
+    def mode_log_likelihoods(self, states, actions, law_inputs=None):
         """(B, K) log-likelihood of every sample under every mode's law."""
         return table_log_likelihoods(self.family, self.mode_parameters.weight.T, states,
-                                     actions, history)
+                                     actions, law_inputs)
 
-    def log_likelihood(self, observations, states, actions, history=None):
+    def log_likelihood(self, observations, states, actions, law_inputs=None):
         """(B,) log marginal likelihood with the softmax switch, log sum_k p_k p(u | law k)."""
         log_weights = torch.log_softmax(self.logits(observations).double(), -1)
         return mixture_log_likelihood(log_weights, self.mode_log_likelihoods(states, actions,
-                                                                             history))
+                                                                             law_inputs))
 
 
 class MixtureDensityNetwork(nn.Module):
@@ -117,7 +121,7 @@ class MixtureDensityNetwork(nn.Module):
         self.family = family
         self.num_components = num_components
         self.target = target
-        n, k = family.num_joints, num_components
+        n, k = family.num_actions, num_components
         per_component = 2 * n if target == "action" else family.num_learned
         self.encoder = build_encoder(encoder, family, k * (1 + per_component))
         if target == "law":
@@ -128,19 +132,18 @@ class MixtureDensityNetwork(nn.Module):
         """target "action": (logits (B, K), means (B, K, n), log_std (B, K, n));
         target "law": (logits (B, K), packed law parameters (B, K, P))."""
         out = self.encoder(observations).double()
-        k, n = self.num_components, self.family.num_joints
+        k, n = self.num_components, self.family.num_actions
         if self.target == "law":
             return out[:, :k], out[:, k:].reshape(len(out), k, -1) + self.output_offset
         means = out[:, k:k + k * n].reshape(-1, k, n)
         log_std = out[:, k + k * n:].reshape(-1, k, n).clamp(math.log(1e-3), math.log(10.0))
         return out[:, :k], means, log_std
 
-    def log_likelihood(self, observations, states, actions, history=None):
+    def log_likelihood(self, observations, states, actions, law_inputs=None):
         if self.target == "law":
             logits, params = self(observations)
-            hist = None if history is None else (history[0][:, None], history[1][:, None])
             per_component = law_log_likelihood(self.family, states[:, None], actions[:, None],
-                                               params, hist)
+                                               params, _per_mode(law_inputs))
         else:
             logits, means, log_std = self(observations)
             per_component = censored_normal_log_prob(means, log_std, actions[:, None, :],
@@ -159,7 +162,7 @@ class Regressor(nn.Module):
         super().__init__()
         self.family = family
         self.target = target
-        self.encoder = build_encoder(encoder, family, family.num_joints if target == "action"
+        self.encoder = build_encoder(encoder, family, family.num_actions if target == "action"
                                      else family.num_learned)
         if target == "law":
             self.register_buffer("output_offset",
@@ -176,11 +179,11 @@ class Regressor(nn.Module):
         return torch.where(finite, torch.as_tensor(np.nan_to_num(limit, posinf=0.0),
                                                    dtype=out.dtype) * torch.tanh(out), out)
 
-    def log_likelihood(self, observations, states, actions, history=None):
+    def log_likelihood(self, observations, states, actions, law_inputs=None):
         if self.target != "law":
             raise ValueError("an action regressor has no likelihood; it is fitted by squared "
                              "error")
-        return law_log_likelihood(self.family, states, actions, self(observations), history)
+        return law_log_likelihood(self.family, states, actions, self(observations), law_inputs)
 
 
 MODEL_CLASSES = {cls.kind: cls for cls in (SwitchingDensityNetwork, MixtureDensityNetwork,

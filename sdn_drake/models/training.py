@@ -8,6 +8,7 @@ are never read: identification, initialisation and the choice among restarts use
 actions (and images).
 """
 
+import copy
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -15,10 +16,11 @@ import torch
 
 from sdn_drake.checks import Checked, at_least, non_negative, one_of, positive, require
 from sdn_drake.demonstrations import DemonstrationError, Demonstrations
-from sdn_drake.laws import PidLawFamily, history_sums
+from sdn_drake.laws import PidLawFamily
 from sdn_drake.models.encoders import StateEncoderSpec
 from sdn_drake.models.engine import fit
-from sdn_drake.models.initialisation import check_settings, initial_mode_parameters
+from sdn_drake.models.initialisation import (applicable_strategy, check_settings,
+                                             initial_mode_parameters)
 from sdn_drake.models.networks import (TARGETS, MixtureDensityNetwork, Regressor,
                                        SwitchingDensityNetwork, law_log_likelihood,
                                        mixture_log_likelihood)
@@ -37,7 +39,9 @@ class SdnConfig(Checked):
     bias-free layer (see :mod:`sdn_drake.models.initialisation`; ``"auto"`` lets the law family
     decide); ``init_gain_std`` (N·m per unit error) and ``init_noise`` (N·m) are the random
     start's scales, ``init_candidates`` and ``init_neighbours`` the local fit's.
-    ``learning_rate_decay`` applies a cosine decay to 0 over the epochs.
+    ``learning_rate_decay`` applies a cosine decay to 0 over the epochs. ``steps_per_epoch``
+    caps the Adam steps of an epoch (each a random part of the data; None: one pass), so the
+    training budget is ``epochs x steps_per_epoch`` steps whatever the number of samples.
 
     ``relaxation`` says where the relaxed (soft) switch y acts during training:
 
@@ -68,9 +72,12 @@ class SdnConfig(Checked):
     init_noise: float = 0.5
     init_neighbours: int = 200
     init_candidates: int = 24
+    steps_per_epoch: int | None = None
 
     def validate(self):
         at_least(self, 1, "epochs", "batch_size", "num_modes")
+        if self.steps_per_epoch is not None:
+            at_least(self, 1, "steps_per_epoch")
         positive(self, "learning_rate")
         check_settings(self)
         one_of(self, "relaxation", RELAXATIONS)
@@ -104,19 +111,20 @@ class BaselineConfig(Checked):
 
 class TrainingData:
     """Demonstrations as training tensors: observations for the encoder (the states, or the
-    uint8 images), states and actions in float64, and the integral history when needed."""
+    uint8 images), states and actions in float64, and the law inputs: what the family's law
+    reads besides the state (the PID integral history, or a linear family's features),
+    computed once per demonstration set (:func:`law_inputs`)."""
 
-    def __init__(self, demos: Demonstrations, family: PidLawFamily, encoder):
+    def __init__(self, demos: Demonstrations, family, encoder):
         if demos.num_joints != family.num_joints:
             raise DemonstrationError(f"demonstrations have {demos.num_joints} joints, the law "
                                      f"family {family.num_joints}")
+        if demos.actions.shape[1] != family.num_actions:
+            raise DemonstrationError(f"demonstrations have {demos.actions.shape[1]} action "
+                                     f"columns, the law family {family.num_actions} actuators")
         self.states = torch.as_tensor(demos.states)
         self.actions = torch.as_tensor(demos.actions)
-        self.history = None
-        if family.has_integral:
-            total, count = history_sums(demos.states[:, :family.num_joints], demos.episode,
-                                        family.integral_window)
-            self.history = (torch.as_tensor(total), torch.as_tensor(count))
+        self.law_inputs = law_inputs(family, demos)
         if encoder.type == "image":
             if demos.images is None:
                 raise DemonstrationError("an image model needs demonstrations with images")
@@ -127,7 +135,8 @@ class TrainingData:
             self.images = demos.images
         else:
             self.images = None
-        self.eval_batch = 256 if encoder.type == "image" else None
+        self.eval_batch = 256 if encoder.type == "image" else (
+            None if len(self.states) <= STATE_EVAL_CHUNK else STATE_EVAL_CHUNK)
 
     def __len__(self) -> int:
         return len(self.states)
@@ -136,16 +145,67 @@ class TrainingData:
         return self.states[idx] if self.images is None else self.images[idx.numpy()]
 
     def batch(self, idx):
-        """(observations, states, actions, history) of the samples ``idx``."""
-        history = None if self.history is None else (self.history[0][idx],
-                                                     self.history[1][idx])
-        return self.observations(idx), self.states[idx], self.actions[idx], history
+        """(observations, states, actions, law inputs) of the samples ``idx``."""
+        return (self.observations(idx), self.states[idx], self.actions[idx],
+                select_inputs(self.law_inputs, idx))
+
+    def subset(self, count: int) -> "TrainingData":
+        """These data, or (more than ``count`` samples) ``count`` of them evenly spaced: for
+        per-epoch statistics whose cost should not grow with the samples."""
+        if len(self) <= count:
+            return self
+        rows = torch.linspace(0, len(self) - 1, count).round().long()
+        part = copy.copy(self)
+        part.states, part.actions = self.states[rows], self.actions[rows]
+        part.law_inputs = select_inputs(self.law_inputs, rows)
+        part.images = None if self.images is None else self.images[rows.numpy()]
+        return part
 
     def chunks(self):
         """Index ranges covering every sample, in evaluation-sized chunks."""
         step = self.eval_batch or len(self)
         for i in range(0, len(self), step):
             yield torch.arange(i, min(i + step, len(self)))
+
+
+STATE_EVAL_CHUNK = 65_536
+"""Samples per evaluation pass of a state model (one pass when there are fewer), which bounds
+the evaluation's memory on long logs."""
+USAGE_SAMPLES = 10_000
+"""Samples the per-epoch mode usage is counted on (all of them when there are fewer)."""
+_LAW_INPUTS_CACHE: dict = {}
+_LAW_INPUTS_CACHE_SIZE = 8
+
+
+def law_inputs(family, demos: Demonstrations):
+    """The family's law inputs for every sample of ``demos`` as torch tensors (a tuple, or
+    None). Plant terms (a linear family's energy and PFL) cost tens of microseconds a sample,
+    so the last few sets' inputs are kept, keyed by the family and the states' bytes (the K
+    search builds the same sets for many fits)."""
+    import hashlib
+    import json
+
+    from sdn_drake.config import config_to_dict
+    if not getattr(family, "needs_plant", False):
+        inputs = family.law_inputs(demos.states, demos.episode)
+        return None if inputs is None else tuple(None if a is None else torch.as_tensor(a)
+                                                 for a in inputs)
+    key = (type(family).__name__, json.dumps(config_to_dict(family), sort_keys=True),
+           hashlib.sha1(demos.states.tobytes()).hexdigest(),
+           hashlib.sha1(demos.episode.tobytes()).hexdigest())
+    if key not in _LAW_INPUTS_CACHE:
+        inputs = family.law_inputs(demos.states, demos.episode)
+        if len(_LAW_INPUTS_CACHE) >= _LAW_INPUTS_CACHE_SIZE:
+            _LAW_INPUTS_CACHE.pop(next(iter(_LAW_INPUTS_CACHE)))
+        _LAW_INPUTS_CACHE[key] = None if inputs is None else tuple(
+            None if a is None else torch.as_tensor(a) for a in inputs)
+    return _LAW_INPUTS_CACHE[key]
+
+
+def select_inputs(inputs, index):
+    """Law inputs (a tuple of tensors, None entries kept, or None) at ``index`` (any index
+    torch takes: a batch of samples, or ``(slice(None), None)`` to broadcast over modes)."""
+    return None if inputs is None else tuple(None if a is None else a[index] for a in inputs)
 
 
 def mean_negative_log_likelihood(model, data: TrainingData) -> float:
@@ -182,8 +242,10 @@ def train_sdn(demos: Demonstrations, family: PidLawFamily, encoder=None,
         progress: a tqdm label, or None for no bar.
     Returns:
         (model in eval mode, history): per-epoch lists ``nll``, ``regulariser``,
-        ``temperature``, ``mode_usage`` (K fractions of argmax assignments), ``seconds``, and
-        ``final_nll`` (the restart score, :func:`mean_negative_log_likelihood`).
+        ``temperature``, ``mode_usage`` (K fractions of argmax assignments), ``seconds``,
+        ``final_nll`` (the restart score, :func:`mean_negative_log_likelihood`) and ``start``
+        (the label-free start of the laws that ran, see
+        :mod:`~sdn_drake.models.initialisation`).
     """
     encoder = StateEncoderSpec() if encoder is None else encoder
     config = SdnConfig() if config is None else config
@@ -196,38 +258,42 @@ def train_sdn(demos: Demonstrations, family: PidLawFamily, encoder=None,
         model.encoder.fit_normalisation(data.states)
     with torch.no_grad():
         model.mode_parameters.weight.copy_(initial_mode_parameters(
-            family, data.states, data.actions, k, config, generator).T)
+            family, data.states, data.actions, k, config, generator, data.law_inputs).T)
     prior = (torch.full((k,), 1.0 / k, dtype=torch.float64) if config.mode_prior is None
              else torch.tensor(config.mode_prior, dtype=torch.float64))
 
     def batch_loss(idx, temperature):
-        observations, states, actions, history = data.batch(idx)
+        observations, states, actions, inputs = data.batch(idx)
         _, switch, packed = model(observations, temperature)
         # (Each use casts the switch on its own: an image encoder's switch is float32, and
         # one shared cast would sum the two gradients in another order.)
         if config.relaxation == "parameters":
-            ll = law_log_likelihood(family, states, actions, packed, history)
+            ll = law_log_likelihood(family, states, actions, packed, inputs)
         elif config.hard_switch:
             # One-hot forward: sum_k y_k log p(u | law k) is the active law's log-likelihood,
             # and its straight-through gradient stays finite (log(y + 1e-12) has 1e12 at 0).
-            ll = (switch.double() * model.mode_log_likelihoods(states, actions, history)).sum(-1)
+            ll = (switch.double() * model.mode_log_likelihoods(states, actions, inputs)).sum(-1)
         else:
             ll = mixture_log_likelihood(torch.log(switch.double() + 1e-12),
-                                        model.mode_log_likelihoods(states, actions, history))
+                                        model.mode_log_likelihoods(states, actions, inputs))
         nll = -ll.mean()
         regulariser = -(prior * torch.log(switch.double().mean(0) + 1e-12)).sum()
         return nll + config.regulariser_weight * regulariser, {"nll": nll,
                                                                "regulariser": regulariser}
 
+    usage_data = data.subset(USAGE_SAMPLES)
+
     def mode_usage():
-        usage = torch.bincount(predict_modes(model, data), minlength=k).double()
-        return {"mode_usage": (usage / len(data)).tolist()}
+        usage = torch.bincount(predict_modes(model, usage_data), minlength=k).double()
+        return {"mode_usage": (usage / len(usage_data)).tolist()}
 
     history = fit(model, batch_loss, len(data), epochs=config.epochs,
                   batch_size=config.batch_size, learning_rate=config.learning_rate,
                   learning_rate_decay=config.learning_rate_decay, generator=generator,
-                  temperature=config.temperature, after_epoch=mode_usage, progress=progress)
+                  temperature=config.temperature, after_epoch=mode_usage, progress=progress,
+                  steps_per_epoch=config.steps_per_epoch)
     history["final_nll"] = mean_negative_log_likelihood(model, data)
+    history["start"] = applicable_strategy(family, config.init)
     return model, history
 
 
@@ -266,11 +332,11 @@ def train_baseline(kind: str, demos: Demonstrations, family: PidLawFamily, encod
     squared_error = kind == "regressor" and config.target == "action"
 
     def batch_loss(idx, temperature):
-        observations, states, actions, history = data.batch(idx)
+        observations, states, actions, inputs = data.batch(idx)
         if squared_error:
             loss = ((model(observations) - actions) ** 2).mean()
             return loss, {"loss": loss}
-        nll = -model.log_likelihood(observations, states, actions, history).mean()
+        nll = -model.log_likelihood(observations, states, actions, inputs).mean()
         return nll, {"nll": nll}
 
     history = fit(model, batch_loss, len(data), epochs=config.epochs,

@@ -14,7 +14,7 @@ class SampledLawController(LeafSystem):
     the :class:`~sdn_drake.laws.PidLawFamily` and holds the result in discrete state until the next
     sample. Output ports (all held between samples):
 
-    - ``action``: the saturated law output (n), N·m;
+    - ``action``: the saturated law output (m: n for a PID family), N·m;
     - ``mode``: the active mode index (1), as a float;
     - ``parameters``: the active law's packed learned parameters (``family.num_learned``).
 
@@ -43,7 +43,7 @@ class SampledLawController(LeafSystem):
         n = family.num_joints
         self._n = n
         self.state_input_port = self.DeclareVectorInputPort("state", 2 * n)
-        self._action = self.DeclareDiscreteState(n)
+        self._action = self.DeclareDiscreteState(family.num_actions)
         self._mode = self.DeclareDiscreteState(1)
         self._parameters = self.DeclareDiscreteState(family.num_learned)
         self._window = family.integral_window

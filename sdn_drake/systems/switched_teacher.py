@@ -39,4 +39,4 @@ class SwitchedLawTeacher(SampledLawController):
     def perturbation(self, context):
         if self.action_noise == 0.0:
             return 0.0
-        return self.action_noise * self._rng.standard_normal(self._n)
+        return self.action_noise * self._rng.standard_normal(self.family.num_actions)
