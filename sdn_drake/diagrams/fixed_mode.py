@@ -1,7 +1,8 @@
-"""Closed loops of one learned law held fixed, built from Drake primitives only.
+"""Closed loops of learned laws for the analysis, every system scalar-type generic.
 
-Each loop is made of scalar-type generic Drake systems (no Python LeafSystem), so Drake can
-convert it to AutoDiff (equilibria, ``Linearize``) and to symbolic form for the analysis.
+The pendulum and arm loops are built from Drake primitives; :func:`mode_closed_loop` puts any
+plant model beside the continuous-time form of a learned controller (a templated system). Drake
+converts each loop to AutoDiff (equilibria, ``Linearize``) and to symbolic form.
 """
 
 import numpy as np
@@ -81,27 +82,29 @@ def arm_goal_loop(family: PidLawFamily, goal):
     return builder.Build()
 
 
-def plant_mode_loop(model, family: PidLawFamily, parameters: dict):
-    """Diagram: the MultibodyPlant of ``model`` (named "plant") <- [InverseDynamics, for an
-    acceleration-level family] <- Saturation (joints with a limit) <- AffineSystem
-    u = kp (q - reference) + kd v, one mode's law held fixed (all parameters as from
-    ``family.unpack``). The error is not wrapped (the analysis stays within pi of the
-    reference); integral terms are not supported here."""
-    if family.has_integral:
-        raise ValueError("plant_mode_loop: laws with an integral term are not supported")
+def mode_closed_loop(model, checkpoint, mode: int | None = None, saturate: bool = True):
+    """The continuous closed loop of a plant and a learned controller, for Drake's analysis.
+
+    Diagram: the MultibodyPlant of ``model`` (named "plant") <- [Drake's InverseDynamics, for an
+    acceleration-level family] <- :class:`~sdn_drake.systems.continuous.ContinuousLawController`
+    (named "controller") with mode ``mode`` held (None: the switch chooses it at every state).
+    Every system converts to AutoDiffXd, so ``Linearize(diagram, context)`` at a mode's
+    equilibrium gives that mode's closed-loop A matrix; the diagram has no inputs and its state
+    is the plant's [q, v].
+
+    Args:
+        model: the plant's model file (SDF/URDF path or package:// URL); its actuation must fit
+            the checkpoint's family (fully actuated for PID, ``actuated_joints`` for linear).
+        checkpoint: an SDN checkpoint path or Policy.
+        mode: the mode to hold, or None.
+        saturate: clip the law at the family's limits.
+    """
+    from sdn_drake.systems.continuous import ContinuousLawController
+    controller = ContinuousLawController(checkpoint, mode, saturate)
+    family = controller.policy.family
     builder, plant = new_plant_builder(model, family)
-    kp, kd = np.asarray(parameters["kp"], float), np.asarray(parameters["kd"], float)
-    reference = np.asarray(parameters["reference"], float)
-    law = builder.AddSystem(_state_feedback(np.hstack([np.diag(kp), np.diag(kd)]),
-                                            -kp * reference))
-    law.set_name("pid_law")
-    builder.Connect(plant.get_state_output_port(), law.get_input_port())
-    output = law.get_output_port()
-    limits = family.limit_vector
-    if limits is not None:
-        big = np.where(np.isfinite(limits), limits, 1e12)
-        saturation = builder.AddSystem(Saturation(-big, big))
-        builder.Connect(output, saturation.get_input_port())
-        output = saturation.get_output_port()
-    connect_actuation(builder, plant, family, output)
+    builder.AddSystem(controller)
+    controller.set_name("controller")
+    builder.Connect(plant.get_state_output_port(), controller.state_input_port)
+    connect_actuation(builder, plant, family, controller.action_output_port)
     return builder.Build()

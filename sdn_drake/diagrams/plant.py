@@ -1,18 +1,21 @@
-"""Any fully actuated MultibodyPlant from a model file, in closed loop with a sampled controller.
+"""Any MultibodyPlant from a model file, in closed loop with a sampled controller.
 
-``load_plant(model)`` parses an SDF/URDF (a path, or a ``package://`` URL; ``package://sdn_drake/``
-and Drake's own ``package://drake/`` resolve) into a finalised continuous-time plant and checks
-that every joint has an actuator. ``build_plant_loop(model, controller, family)`` wires a
-controller with a ``state`` input and an ``action`` output (any
+``load_plant(model, family)`` parses an SDF/URDF (a path, or a ``package://`` URL;
+``package://sdn_drake/`` and Drake's own ``package://drake/`` resolve) into a finalised
+continuous-time plant and checks that its actuation fits the law family: an actuator on every
+joint for a PID family, the family's ``actuated_joints`` for a linear one (an acrobot, a
+cart-pole). ``build_plant_loop(model, controller, family)`` wires a controller with a ``state``
+input and an ``action`` output (any
 :class:`~sdn_drake.systems.sampled_law_controller.SampledLawController`: a demonstrator, a
-learned ``SdnController``) to the plant: torques straight into the actuation port, or, for a
-family with ``actuation: acceleration``, through Drake's ``InverseDynamics``. State, action and
-mode are logged with ``LogVectorOutput``; :func:`record_episodes` turns the logs into
-Demonstrations with :func:`~sdn_drake.demonstrations.from_drake_logs`.
+learned ``SdnController``) to the plant: efforts straight into the actuation port, or, for a
+family with ``actuation: acceleration``, through Drake's ``InverseDynamics``; ``build_loop``
+does the same for any plant system with a state output and an actuation input (Drake's
+``AcrobotPlant``, say). State, action and mode are logged with ``LogVectorOutput``;
+:func:`record_episodes` turns the logs into Demonstrations with
+:func:`~sdn_drake.demonstrations.from_drake_logs`.
 """
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
@@ -23,56 +26,51 @@ from pydrake.systems.primitives import LogVectorOutput
 from tqdm import tqdm
 
 from sdn_drake.demonstrations import Demonstrations, from_drake_logs
-from sdn_drake.diagrams.assets import parser_for
-from sdn_drake.laws import PidLawFamily
+from sdn_drake.linear_laws import LinearLawFamily
+from sdn_drake.model_files import PlantModelError, add_model
 
 PLANT_ACCURACY = 1e-6
 """Error control of the simulator's default integrator (Runge-Kutta 3) on these loops."""
 
 
-class PlantModelError(ValueError):
-    """A model file that cannot be used as a fully actuated plant, with the reason."""
-
-
-def add_model(plant: MultibodyPlant, model) -> None:
-    """Parses ``model`` (a file path or a ``package://`` URL) into ``plant``."""
-    parser = parser_for(plant)
-    text = str(model)
-    try:
-        if text.startswith("package://"):
-            parser.AddModels(url=text)
-        else:
-            path = Path(text)
-            if not path.is_file():
-                raise PlantModelError(f"{model}: no such model file")
-            parser.AddModels(str(path))
-    except RuntimeError as err:
-        raise PlantModelError(f"{model}: Drake cannot parse it ({str(err).splitlines()[0]})") \
-            from err
-
-
-def check_fully_actuated(plant: MultibodyPlant, model, family: PidLawFamily | None = None):
-    """PlantModelError unless positions = velocities = actuators (and = the family's joints)."""
+def check_actuation(plant: MultibodyPlant, model, family=None):
+    """PlantModelError unless the plant's actuation fits ``family``: positions = velocities =
+    actuators for a PID family (or none given), and for a linear family n joints whose
+    actuators drive exactly its ``actuated_joints``."""
     nq, nv, nu = plant.num_positions(), plant.num_velocities(), plant.num_actuators()
+    if isinstance(family, LinearLawFamily):
+        b = plant.MakeActuationMatrix()
+        driven = [int(np.flatnonzero(b[:, a])[0]) if np.count_nonzero(b[:, a]) == 1 else None
+                  for a in range(nu)]
+        if nq != nv or nq != family.num_joints:
+            raise PlantModelError(f"{model}: {nq} positions and {nv} velocities, the law "
+                                  f"family {family.num_joints} joints")
+        if driven != list(family.actuated_joints):
+            raise PlantModelError(f"{model}: its {nu} actuator(s) drive joints {driven}, the "
+                                  f"law family's actuated_joints are "
+                                  f"{list(family.actuated_joints)}")
+        return
     if not nq == nv == nu or nq == 0:
         raise PlantModelError(f"{model}: {nq} positions, {nv} velocities and {nu} actuators; a "
                               "PID law family needs a fully actuated plant (an actuator on "
-                              "every 1-dof joint)")
+                              "every 1-dof joint); for an underactuated plant use a linear "
+                              "family (law: linear) with its actuated_joints")
     if family is not None and family.num_joints != nq:
         raise PlantModelError(f"{model}: the plant has {nq} joints, the law family "
                               f"{family.num_joints}")
 
 
-def load_plant(model, family: PidLawFamily | None = None) -> MultibodyPlant:
-    """A finalised continuous-time MultibodyPlant of ``model``, checked fully actuated."""
+def load_plant(model, family=None) -> MultibodyPlant:
+    """A finalised continuous-time MultibodyPlant of ``model``, its actuation checked against
+    ``family`` (:func:`check_actuation`; fully actuated when no family is given)."""
     plant = MultibodyPlant(0.0)
     add_model(plant, model)
     plant.Finalize()
-    check_fully_actuated(plant, model, family)
+    check_actuation(plant, model, family)
     return plant
 
 
-def connect_actuation(builder: DiagramBuilder, plant: MultibodyPlant, family: PidLawFamily,
+def connect_actuation(builder: DiagramBuilder, plant: MultibodyPlant, family,
                       action_port):
     """Feeds a law's output to the plant: as the actuation (``torque``), or as desired
     accelerations through Drake's InverseDynamics (``acceleration``)."""
@@ -94,7 +92,7 @@ class PlantLoop:
     """A built closed loop and the handles a caller needs."""
 
     diagram: object
-    plant: MultibodyPlant
+    plant: object                   # a MultibodyPlant, or any plant system
     controller: object
     state_logger: object
     action_logger: object
@@ -102,28 +100,45 @@ class PlantLoop:
     period: float
 
 
-def new_plant_builder(model, family: PidLawFamily | None = None):
+def new_plant_builder(model, family=None):
     """(DiagramBuilder, the finalised continuous MultibodyPlant of ``model`` named "plant"),
-    checked to be fully actuated (and to fit ``family``)."""
+    its actuation checked against ``family`` (:func:`check_actuation`)."""
     builder = DiagramBuilder()
     plant = builder.AddSystem(MultibodyPlant(0.0))
     plant.set_name("plant")
     add_model(plant, model)
     plant.Finalize()
-    check_fully_actuated(plant, model, family)
+    check_actuation(plant, model, family)
     return builder, plant
 
 
-def build_plant_loop(model, controller, family: PidLawFamily) -> PlantLoop:
+def build_plant_loop(model, controller, family) -> PlantLoop:
     """Diagram: the plant of ``model`` <- ``controller`` (sampled every ``controller.period``),
     with the state, action and mode logged at every simulator step."""
     builder, plant = new_plant_builder(model, family)
     builder.AddSystem(controller)
-    builder.Connect(plant.get_state_output_port(), controller.state_input_port)
     connect_actuation(builder, plant, family, controller.action_output_port)
+    return _logged_loop(builder, plant, plant.get_state_output_port(), controller)
+
+
+def build_loop(plant, controller, state_port=None, actuation_port=None) -> PlantLoop:
+    """Diagram: any plant system (continuous state [q, v], e.g. Drake's ``AcrobotPlant``) <-
+    ``controller``, logged as :func:`build_plant_loop`'s; the ports default to the plant's
+    input and output port 0."""
+    builder = DiagramBuilder()
+    builder.AddSystem(plant)
+    plant.set_name("plant")
+    builder.AddSystem(controller)
+    builder.Connect(controller.action_output_port,
+                    plant.get_input_port(0) if actuation_port is None else actuation_port)
+    return _logged_loop(builder, plant, plant.get_output_port(0) if state_port is None
+                        else state_port, controller)
+
+
+def _logged_loop(builder, plant, state_port, controller) -> PlantLoop:
+    builder.Connect(state_port, controller.state_input_port)
     loggers = [LogVectorOutput(port, builder) for port in
-               (plant.get_state_output_port(), controller.action_output_port,
-                controller.mode_output_port)]
+               (state_port, controller.action_output_port, controller.mode_output_port)]
     for logger, name in zip(loggers, ("state_log", "action_log", "mode_log")):
         logger.set_name(name)
     return PlantLoop(builder.Build(), plant, controller, *loggers, controller.period)
@@ -138,8 +153,8 @@ def simulate_episode(loop: PlantLoop, initial_state, steps: int, simulator=None)
     context = simulator.get_mutable_context()
     context.SetTime(0.0)
     loop.diagram.SetDefaultContext(context)
-    loop.plant.SetPositionsAndVelocities(loop.plant.GetMyMutableContextFromRoot(context),
-                                         np.asarray(initial_state, dtype=float))
+    loop.plant.GetMyMutableContextFromRoot(context).SetContinuousState(
+        np.asarray(initial_state, dtype=float))
     for logger in (loop.state_logger, loop.action_logger, loop.mode_logger):
         logger.FindMutableLog(context).Clear()
     simulator.Initialize()

@@ -7,8 +7,9 @@ and is imported on its own.
 
 from sdn_drake.viz.animation import ModeMap, write_camera_gif, write_pendulum_gif
 from sdn_drake.viz.html import markdown_to_html, write_html_report
-from sdn_drake.viz.replay import record_static_html, write_arm_replay, write_pendulum_replay
+from sdn_drake.viz.replay import (record_static_html, write_arm_replay, write_pendulum_replay,
+                                  write_plant_replay)
 
 __all__ = ["ModeMap", "write_camera_gif", "write_pendulum_gif", "markdown_to_html",
            "write_html_report", "record_static_html", "write_arm_replay",
-           "write_pendulum_replay"]
+           "write_pendulum_replay", "write_plant_replay"]

@@ -12,6 +12,8 @@ panel, top right, pauses and scrubs it).
 - :func:`write_arm_replay`: the PR2-style inspection arm and its table replaying a joint
   trajectory with Drake's ``MeshcatVisualizer``, the active goal (the tool position of the active
   goal configuration) as a marker, and the head camera's viewing frustum.
+- :func:`write_plant_replay`: episodes of any plant model (the acrobot, the cart-pole) side by
+  side, drawn by ``MeshcatVisualizer``, with the active mode shown by a coloured sphere.
 """
 
 from __future__ import annotations
@@ -370,4 +372,119 @@ def write_arm_replay(path, times, q, goals, modes, spec: InspectionSpec = DEFAUL
                f'<span style="color:{to_hex(goal_colour)}">&#9679;</span> active goal '
                f'({len(goals)} goals)' + ("; lines: head camera's view" if show_camera else "")
                + "</div>\n")
+    return _write_html(path, _inject_overlay(page, overlay))
+
+
+def _draw_plants(meshcat: Meshcat, model, episodes, spacing, colours, fps: float):
+    """One copy of the plant ``model`` per episode, drawn by Drake's ``MeshcatVisualizer``
+    under ``/drake/episode<i>`` (offset ``i * spacing`` m), with a sphere above each that takes
+    the active mode's colour; the episodes recorded into the animation."""
+    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+    from sdn_drake.model_files import add_model
+    builder = DiagramBuilder()
+    plants, visualizers = [], []
+    for i in range(len(episodes)):
+        plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
+        plant.set_name(f"plant{i}")
+        scene_graph.set_name(f"scene_graph{i}")
+        add_model(plant, model)
+        plant.Finalize()
+        params = MeshcatVisualizerParams()
+        params.role = Role.kIllustration
+        params.prefix = f"episode{i}"
+        params.publish_period = 1.0 / fps
+        visualizers.append(MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat,
+                                                          params))
+        plants.append(plant)
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    # Look along +y at the row from far enough that a reach of PLANT_REACH m around every
+    # copy fits a window of aspect >= 1.3 (Meshcat's 75 degree vertical field of view).
+    row = np.asarray(spacing, dtype=float) * (len(episodes) - 1)
+    tan_half = math.tan(math.radians(75.0) / 2)
+    half_width = abs(row[0]) / 2 + PLANT_REACH
+    half_height = abs(row[2]) / 2 + PLANT_REACH + 0.5
+    distance = max(half_width / (1.3 * tan_half), half_height / tan_half) + abs(row[1]) / 2
+    centre = row / 2 + [0.0, 0.0, 0.25]
+    meshcat.SetCameraPose(centre - [0.0, distance, 0.0], centre)
+    for path in ("/Grid", "/Axes", "/Background"):
+        meshcat.SetProperty(path, "visible", False)
+    for i in range(len(episodes)):
+        offset = RigidTransform(np.asarray(spacing, dtype=float) * i)
+        meshcat.SetTransform(f"/drake/episode{i}", offset)
+        for k, colour in enumerate(colours):
+            meshcat.SetObject(f"/modes/{i}/mode{k}", Sphere(0.12), colour)
+        meshcat.SetTransform(f"/modes/{i}", RigidTransform(
+            np.asarray(spacing, dtype=float) * i + [0.0, 0.0, MODE_MARKER_HEIGHT]))
+    meshcat.StartRecording(fps, False)
+    for i, (e, plant, visualizer) in enumerate(zip(episodes, plants, visualizers)):
+        plant_context = plant.GetMyMutableContextFromRoot(context)
+        vis_context = visualizer.GetMyContextFromRoot(context)
+        n = plant.num_positions()
+        for t, x, mode in zip(e.times, e.states, e.modes):
+            context.SetTime(t)
+            plant.SetPositions(plant_context, x[:n])
+            visualizer.ForcedPublish(vis_context)
+            for k in range(len(colours)):
+                meshcat.SetProperty(f"/modes/{i}/mode{k}", "visible", bool(k == mode), t)
+    meshcat.StopRecording()
+    meshcat.PublishRecording()
+
+
+MODE_MARKER_HEIGHT = 3.4    # m above each plant's origin: the active mode's sphere
+PLANT_REACH = 3.2           # m around each copy's origin that the camera keeps in view
+
+
+def write_plant_replay(path, model, episodes: Sequence[Rollout], labels: Sequence[str],
+                       mode_names: Sequence[str], mode_colours: Sequence,
+                       spacing=(7.0, 0.0, 0.0), title: str = "replay") -> Path:
+    """Writes a standalone HTML Meshcat replay of episodes of any plant model side by side
+    (the learned controller beside the demonstrator from the same start, say).
+
+    Args:
+        path: the ``.html`` file to write (its folder is created; written atomically).
+        model: the plant's model file or ``package://`` URL (Drake's ``Acrobot.urdf``, say),
+            drawn from its illustration geometry by Drake's ``MeshcatVisualizer``.
+        episodes: one :class:`~sdn_drake.diagrams.Rollout` per copy: ``times`` (T,) s,
+            strictly increasing; ``states`` (T, 2n) [q, v] in the model's units (only q is
+            drawn); ``modes`` (T,) int in [0, len(mode_names)); ``actions`` are not drawn.
+        labels: one name per episode (listed left to right in the overlay).
+        mode_names, mode_colours: one name and one matplotlib colour per mode; a sphere
+            3.4 m above each copy takes the active mode's colour.
+        spacing: (3,) m between neighbouring copies, seen from -y (the acrobot and the
+            cart-pole move in the x-z plane): 7 m along x clears the acrobot's 3 m reach;
+            give the cart-pole, whose cart slides along x, a spacing along z.
+        title: shown in the overlay's first line.
+
+    Returns the path written.
+    """
+    path = check_path(path, ".html", "replay")
+    episodes, labels = list(episodes), [str(label) for label in labels]
+    if not episodes:
+        raise ValueError("episodes is empty: nothing to replay")
+    if len(labels) != len(episodes):
+        raise ValueError(f"need one label per episode: {len(labels)} labels, "
+                         f"{len(episodes)} episodes")
+    check_mode_legend(mode_names, mode_colours)
+    spacing = np.asarray(spacing, dtype=float)
+    if spacing.shape != (3,) or not np.all(np.isfinite(spacing)):
+        raise ValueError(f"spacing must be 3 finite numbers (m), got {spacing.tolist()}")
+    checked = []
+    for i, e in enumerate(episodes):
+        times = check_times(e.times, f"episodes[{i}].times")
+        states = np.asarray(e.states, dtype=float)
+        if states.ndim != 2 or len(states) != len(times) or not np.all(np.isfinite(states)):
+            raise ValueError(f"episodes[{i}].states must be finite, one row per time "
+                             f"({len(times)}), got shape {states.shape}")
+        modes = check_modes(e.modes, len(times), len(mode_names), f"episodes[{i}].modes")
+        checked.append(Rollout(times, states, np.zeros(len(times)), modes))
+    fps = _frame_rate([e.times for e in checked])
+    page = record_static_html(_draw_plants, model, checked, spacing,
+                              [_rgba(c) for c in mode_colours], fps)
+    legend = " ".join(f'<span style="color:{to_hex(c)}">&#9679;</span> {html.escape(n)}'
+                      for n, c in zip(mode_names, mode_colours))
+    order = ", ".join(html.escape(label) for label in labels)
+    overlay = (f'<div id="sdn-overlay" style="{_OVERLAY_STYLE}"><b>{html.escape(title)}</b> '
+               f'&mdash; {order} (in that order, {np.linalg.norm(spacing):g} m apart); '
+               f'sphere = active mode: {legend}</div>\n')
     return _write_html(path, _inject_overlay(page, overlay))
