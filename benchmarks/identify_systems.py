@@ -1,19 +1,27 @@
-"""Identification of the test systems (sdn_drake.testing_systems) with modes="auto".
+"""Identification of the test systems (sdn_drake.testing_systems) with identify's defaults.
 
-For each system: 10,000 demonstration pairs recorded in Drake; ``identify`` with K chosen by
-held-out episodes (K = 1 .. 6); ``--restarts`` final fits, the one of lowest marginal NLL
-kept. Measured against the truth (evaluation only): the chosen K, mode agreement of the
-chosen restart and of every restart, the largest gain error (relative) and reference error
-(deg), and the closed-loop position error (RMS, deg) of the identified SdnController against
-the noise-free demonstrator from the same 10 new initial states.
+For each system: 10,000 demonstration pairs recorded in Drake (seed 0); ``identify`` with
+``modes="auto"`` and identify's default settings (``IdentifyConfig()``), ``--restarts`` final
+fits (default 10), the one of lowest marginal NLL kept, and the plant model given (so the
+modes are analysed on it). Measured against the truth (evaluation only): the chosen K, mode
+agreement of the chosen restart and of every restart, the largest gain error (relative) and
+reference error (deg), the restarts whose laws all meet the accuracy the table states, and in
+closed loop:
+
+- PID systems: the position error (RMS, deg) of the identified SdnController against the
+  noise-free demonstrator from the same 10 new initial states;
+- underactuated systems (acrobot, cart-pole): swing-up and balance (within 0.05 rad of upright
+  for the last 2 s of a 20 s episode) from 10 new starts near hanging, for the identified
+  SdnController and for the demonstrator, both sampled as the data; and Drake's ``Linearize``
+  of the learned balance mode's continuous loop at upright against the true LQR loop's
+  eigenvalues.
 
     .venv/bin/python benchmarks/identify_systems.py --out out/identify_bench [--systems ...]
-    [--pendulum]
+    [--pendulum] [--inspection] [--samples N]
 
 ``--pendulum`` adds the shipped pendulum teacher (K = 3, its 10,000 pairs); ``--inspection``
-the inspection tour (K = 5) from camera images with the image encoder, with reduced settings
-(``--inspection-epochs``, one restart per K, two final restarts). Writes
-``results.json`` and ``results.md`` into ``--out`` and prints the table.
+the inspection tour (K = 5) from camera images with the image encoder, with reduced settings.
+Writes ``results.json`` and ``results.md`` into ``--out`` and prints the table.
 """
 
 import argparse
@@ -21,15 +29,18 @@ import json
 import time
 from pathlib import Path
 
+import numpy as np
 
 from sdn_drake import testing_systems
+from sdn_drake.diagrams.fixed_mode import mode_closed_loop
 from sdn_drake.diagrams.inspection import DEFAULT_INSPECTION, inspection_goals
 from sdn_drake.diagrams.pendulum import record_demonstrations
 from sdn_drake.evaluation import best_mode_matching, gain_relative_errors
 from sdn_drake.features import ImageEncoderSpec
+from sdn_drake.linear_laws import LinearLawFamily
 from sdn_drake.models.selection import ModeSelectionConfig
-from sdn_drake.models.training import SdnConfig
 from sdn_drake.pendulum import GYM_PENDULUM
+from sdn_drake.policy import Policy
 from sdn_drake.systems import PendulumEnergyTeacher, SdnController
 from sdn_drake.systems.teacher import EnergyTeacherGains
 from sdn_drake.tasks.execution import ExecutionConfig
@@ -37,34 +48,100 @@ from sdn_drake.tasks.identify import IdentifyConfig, run_identify
 from sdn_drake.tasks.inspection import (goals_recovered, inspection_sdn_config,
                                         per_frame_rmse_deg, record_tour)
 
+GAIN_TOLERANCE = 0.02           # a PID restart's gains within 2 %
+REFERENCE_TOLERANCE_DEG = 0.5   # and its setpoints within 0.5 deg
+WEIGHT_TOLERANCE = 0.05         # a linear restart's terms within 5 %
+
 
 def config(args) -> IdentifyConfig:
     return IdentifyConfig(seed=0, restarts=args.restarts,
-                          execution=ExecutionConfig(workers=args.workers),
-                          sdn=SdnConfig(epochs=args.epochs),
-                          selection=ModeSelectionConfig(max_modes=6, restarts=args.search_restarts,
-                                                        epochs=args.search_epochs))
+                          execution=ExecutionConfig(workers=args.workers))
+
+
+def restart_accuracy(system, out: Path, result, demos) -> list[bool]:
+    """Per final restart: whether its laws meet the table's accuracy (all K modes)."""
+    meets = []
+    for restart in result.restarts:
+        policy = Policy(out / "checkpoints" / f"sdn_seed{restart.seed}.npz")
+        if policy.num_modes != system.num_modes:
+            meets.append(False)
+            continue
+        errors = testing_systems.law_errors(system, policy, policy.mode(demos.states),
+                                            demos.teacher_mode)
+        if isinstance(system.family, LinearLawFamily):
+            meets.append(errors["gain_rel_error"] <= WEIGHT_TOLERANCE)
+        else:
+            meets.append((errors["gain_rel_error"] is None
+                          or errors["gain_rel_error"] <= GAIN_TOLERANCE)
+                         and (errors["reference_error_deg"] is None
+                              or errors["reference_error_deg"] <= REFERENCE_TOLERANCE_DEG))
+    return meets
+
+
+def balance_check(system, policy: Policy, errors: dict) -> dict:
+    """Drake's Linearize of the learned balance mode's continuous loop at upright against the
+    true LQR loop (the plant system linearised there, u = -K (x - x*))."""
+    from pydrake.systems.primitives import Linearize
+    balance_true = 1
+    learned = errors["weights"][str(balance_true)]["learned_mode"]
+    upright = system.family.reference_state
+    diagram = mode_closed_loop(system.model, policy, learned)
+    context = diagram.CreateDefaultContext()
+    context.SetContinuousState(upright)
+    learned_eig = np.linalg.eigvals(Linearize(diagram, context).A())
+    plant = system.make_plant()
+    plant_context = plant.CreateDefaultContext()
+    plant_context.SetContinuousState(upright)
+    state_port, port = testing_systems.plant_ports(plant)
+    port.FixValue(plant_context, np.zeros(system.family.num_actions))
+    linear = Linearize(plant, plant_context, port.get_index(), state_port.get_index())
+    weights = system.family.unpack(system.laws[balance_true])
+    gain = np.stack([weights[f"e{i}"] for i in range(len(upright))], -1)      # (m, 2n)
+    true_eig = np.linalg.eigvals(linear.A() + linear.B() @ gain)
+    learned_eig, true_eig = (np.sort_complex(learned_eig), np.sort_complex(true_eig))
+    return {"learned": [[float(e.real), float(e.imag)] for e in learned_eig],
+            "true": [[float(e.real), float(e.imag)] for e in true_eig],
+            "stable": bool(np.all(learned_eig.real < 0)),
+            "max_relative_difference": float(np.max(np.abs(learned_eig - true_eig)
+                                                    / np.abs(true_eig)))}
 
 
 def bench_system(name: str, args, out: Path) -> dict:
     system = testing_systems.SYSTEMS[name]()
     t0 = time.perf_counter()
     demos = testing_systems.demonstrations(system, args.samples, seed=0)
+    recorded = time.perf_counter() - t0
     result = run_identify(demos, system.family, out / name, config(args), plant=system.model,
                           progress=False, force=True)
+    identify_seconds = result.timings["total_s"]
     policy = result.policy
     errors = testing_systems.law_errors(system, policy, policy.mode(demos.states),
                                         demos.teacher_mode)
-    closed = testing_systems.closed_loop_error(system, SdnController(policy),
-                                               system.initial_states(10, seed=1000))
     agreements = [r.mode_agreement for r in result.restarts]
-    return {"system": name, "joints": system.family.num_joints, "true_K": system.num_modes,
-            "chosen_K": result.num_modes, "samples": len(demos),
-            "agreement_chosen": result.mode_agreement,
-            "restarts_at_95": int(sum(a >= 0.95 for a in agreements)),
-            "restarts": len(agreements), "agreements": agreements, **errors,
-            "closed_loop": closed, "curve": result.selection["curve"],
-            "seconds": time.perf_counter() - t0}
+    row = {"system": name, "joints": system.family.num_joints,
+           "actuators": system.family.num_actions, "true_K": system.num_modes,
+           "chosen_K": result.num_modes, "samples": len(demos),
+           "agreement_chosen": result.mode_agreement,
+           "restarts_at_95": int(sum(a >= 0.95 for a in agreements)),
+           "restarts_accurate": int(sum(restart_accuracy(system, out / name, result, demos))),
+           "restarts": len(agreements), "agreements": agreements, **errors,
+           "doubts": [d.message for d in result.doubts], "start": result.start["strategy"],
+           "curve": result.selection["curve"], "identify_seconds": identify_seconds,
+           "recording_seconds": recorded, "timings": result.timings}
+    if isinstance(system, testing_systems.DrakeDemonstrator):
+        starts = system.starts_near_hanging(10, seed=1000)
+        learned = testing_systems.swing_up_successes(system, lambda: SdnController(policy),
+                                                     starts)
+        teacher = testing_systems.swing_up_successes(system, system.teacher, starts)
+        row["swing_up"] = {"learned": learned, "demonstrator": teacher,
+                           "learned_where_demonstrator": all(
+                               a for a, b in zip(learned, teacher) if b)}
+        row["balance_eigenvalues"] = balance_check(system, policy, errors)
+        row["closed_loop"] = None
+    else:
+        row["closed_loop"] = testing_systems.closed_loop_error(
+            system, SdnController(policy), system.initial_states(10, seed=1000))
+    return row
 
 
 def bench_pendulum(args, out: Path) -> dict:
@@ -80,19 +157,20 @@ def bench_pendulum(args, out: Path) -> dict:
     matching = best_mode_matching(predicted, demos.teacher_mode, result.num_modes, 3)
     errors = gain_relative_errors(family, result.policy.mode_table, table, matching)
     agreements = [r.mode_agreement for r in result.restarts]
-    return {"system": "pendulum_teacher", "joints": 1, "true_K": 3,
+    return {"system": "pendulum_teacher", "joints": 1, "actuators": 1, "true_K": 3,
             "chosen_K": result.num_modes, "samples": len(demos),
             "agreement_chosen": result.mode_agreement,
             "restarts_at_95": int(sum(a >= 0.95 for a in agreements)),
-            "restarts": len(agreements), "agreements": agreements,
+            "restarts_accurate": None, "restarts": len(agreements), "agreements": agreements,
             "gain_rel_error": max(errors.values()), "reference_error_deg": None,
             "gain_error_kind": "||K - K*|| / ||K*|| per mode (pump has kp = 0)",
             "closed_loop": None, "curve": result.selection["curve"],
-            "seconds": time.perf_counter() - t0}
+            "doubts": [d.message for d in result.doubts], "start": result.start["strategy"],
+            "identify_seconds": result.timings["total_s"],
+            "recording_seconds": time.perf_counter() - t0 - result.timings["total_s"]}
 
 
 def bench_inspection(args, out: Path) -> dict:
-    t0 = time.perf_counter()
     spec = DEFAULT_INSPECTION
     demos, _ = record_tour(spec, args.inspection_tours, {"seed": 0})
     goals = inspection_goals(spec)
@@ -106,31 +184,42 @@ def bench_inspection(args, out: Path) -> dict:
     table = result.policy.mode_table
     cost = per_frame_rmse_deg(table[:, None], goals[None])
     agreements = [r.mode_agreement for r in result.restarts]
-    return {"system": "inspection (images)", "joints": 8, "true_K": spec.num_goals,
-            "chosen_K": result.num_modes, "samples": len(demos),
+    return {"system": "inspection (images)", "joints": 8, "actuators": 8,
+            "true_K": spec.num_goals, "chosen_K": result.num_modes, "samples": len(demos),
             "agreement_chosen": result.mode_agreement,
             "restarts_at_95": int(sum(a >= 0.95 for a in agreements)),
-            "restarts": len(agreements), "agreements": agreements, "gain_rel_error": None,
-            "reference_error_deg": float(cost.min(1).max()),
+            "restarts_accurate": None, "restarts": len(agreements), "agreements": agreements,
+            "gain_rel_error": None, "reference_error_deg": float(cost.min(1).max()),
             "goals_recovered_2deg": goals_recovered(table, goals),
             "settings": f"{args.inspection_tours} tours, {epochs} epochs, 1 restart per K, "
                         "2 final restarts",
             "closed_loop": None, "curve": result.selection["curve"],
-            "seconds": time.perf_counter() - t0}
+            "doubts": [d.message for d in result.doubts], "start": result.start["strategy"],
+            "identify_seconds": result.timings["total_s"]}
 
 
 def table(rows: list[dict]) -> str:
-    lines = ["| system | joints | true K | chosen K | agreement (chosen) | restarts >= 95 % | "
-             "gain error | reference error (deg) | closed-loop RMS (deg, median / max) | s |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    """The results as a Markdown table (one row per system)."""
+    lines = ["| system | joints / actuators | true K | chosen K | agreement (chosen) | "
+             "restarts accurate | gain error | reference error (deg) | closed loop | "
+             "identify (s) |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         gain = "–" if r["gain_rel_error"] is None else f"{100 * r['gain_rel_error']:.2f} %"
         ref = "–" if r["reference_error_deg"] is None else f"{r['reference_error_deg']:.3f}"
-        c = r["closed_loop"]
-        closed = "–" if c is None else f"{c['rms_deg_median']:.3f} / {c['rms_deg_max']:.3f}"
-        lines.append(f"| {r['system']} | {r['joints']} | {r['true_K']} | {r['chosen_K']} | "
-                     f"{r['agreement_chosen']:.4f} | {r['restarts_at_95']}/{r['restarts']} | "
-                     f"{gain} | {ref} | {closed} | {r['seconds']:.0f} |")
+        if r.get("swing_up"):
+            s, e = r["swing_up"], r["balance_eigenvalues"]
+            closed = (f"swing-up {sum(s['learned'])}/10 (demonstrator {sum(s['demonstrator'])}"
+                      f"/10); balance eig. within {100 * e['max_relative_difference']:.2f} %")
+        elif r["closed_loop"]:
+            c = r["closed_loop"]
+            closed = f"RMS {c['rms_deg_median']:.3f}° / {c['rms_deg_max']:.3f}°"
+        else:
+            closed = "–"
+        accurate = ("–" if r["restarts_accurate"] is None
+                    else f"{r['restarts_accurate']}/{r['restarts']}")
+        lines.append(f"| {r['system']} | {r['joints']} / {r['actuators']} | {r['true_K']} | "
+                     f"{r['chosen_K']} | {r['agreement_chosen']:.4f} | {accurate} | {gain} | "
+                     f"{ref} | {closed} | {r['identify_seconds']:.0f} |")
     return "\n".join(lines) + "\n"
 
 
@@ -144,9 +233,6 @@ def main():
     parser.add_argument("--inspection-epochs", type=int, default=20)
     parser.add_argument("--samples", type=int, default=10_000)
     parser.add_argument("--restarts", type=int, default=10)
-    parser.add_argument("--epochs", type=int, default=150)
-    parser.add_argument("--search-restarts", type=int, default=2)
-    parser.add_argument("--search-epochs", type=int, default=80)
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
@@ -167,3 +253,4 @@ def main():
 
 if __name__ == "__main__":
     main()
+

@@ -131,18 +131,21 @@ def build_parser() -> argparse.ArgumentParser:
     _execution_options(w)
     _output_options(w, required=True, what="sweep folder (reused to resume after a stop)",
                     force=False)
-    i = sub.add_parser("identify", help="identify a hybrid PID controller from your own "
+    i = sub.add_parser("identify", help="identify a hybrid controller (PID laws, or laws "
+                       "linear in their weights over named features) from your own "
                        "demonstrations (.npz or .csv)")
     i.add_argument("demos", type=Path, nargs="?",
                    help="demonstrations: .npz (sdn-drake) or .csv (header q0.., v0.., u0.., "
                    "episode, optional time and mode); required")
     i.add_argument("--family", type=Path,
-                   help="the PID law family as YAML (PidLawFamily fields; required)")
+                   help="the law family as YAML: PidLawFamily fields, or 'law: linear' and "
+                   "LinearLawFamily fields (required)")
     i.add_argument("--modes", default=None,
                    help="number of modes, or 'auto' to choose it from the data (default auto)")
     i.add_argument("--plant", default=None,
-                   help="model file (.sdf/.urdf, or package:// URL) of the fully actuated "
-                   "plant: analyse every mode on it")
+                   help="model file (.sdf/.urdf, or package:// URL) of the plant: its "
+                   "actuation is checked against the family, a linear family's plant terms "
+                   "read it, and every mode is analysed on it")
     i.add_argument("--period", type=_positive_float, default=None,
                    help="control period (s) for a CSV without a time column")
     i.add_argument("--restarts", type=_positive_int, default=None,
@@ -190,7 +193,7 @@ def _pipeline_config(config_class, args):
 
 def _identify(args):
     from sdn_drake.demonstrations import read_demonstrations
-    from sdn_drake.laws import PidLawFamily
+    from sdn_drake.families import load_family
     from sdn_drake.tasks.identify import IdentifyConfig, run_identify
 
     config = _settings(IdentifyConfig, args)
@@ -210,7 +213,7 @@ def _identify(args):
                           "(only --print-config runs without them)")
     if args.out is None:
         raise OutputFolderError("--out is required (the output folder)")
-    family = load_config(PidLawFamily, args.family)
+    family = load_family(args.family)
     demos = read_demonstrations(args.demos, args.period)
     inputs = [args.demos, args.family] + [path for path in (args.config, args.plant)
                                           if path and Path(path).exists()]

@@ -10,6 +10,8 @@ Ray is an optional extra (``pip install sdn-drake[ray]``); nothing here imports 
 config asks for the Ray executor.
 """
 
+import contextlib
+import contextvars
 import functools
 import importlib.util
 import logging
@@ -127,26 +129,64 @@ _IMPORTED_BY_WORKER = (
     "(Python's multiprocessing rule)")
 
 
-def _local_jobs(function, jobs, execution, progress, unit):
+_SHARED_POOL: contextvars.ContextVar = contextvars.ContextVar("sdn_drake_worker_pool",
+                                                             default=None)
+
+
+def _new_pool(execution: ExecutionConfig) -> ProcessPoolExecutor:
     # A worker importing an unguarded script would run the script's sdn-drake calls again:
     # stop there (Python's own check in multiprocessing reads the same private flag).
     if getattr(multiprocessing.current_process(), "_inheriting", False):
         raise RuntimeError(_IMPORTED_BY_WORKER)
-    pool = ProcessPoolExecutor(max_workers=execution.workers,
+    return ProcessPoolExecutor(max_workers=execution.workers,
                                mp_context=multiprocessing.get_context("spawn"),
                                initializer=_init_worker, initargs=(os.getpid(),))
+
+
+def _end(pool: ProcessPoolExecutor):
+    """Ends a pool at once: its processes terminated, its queued jobs cancelled."""
+    for process in list(getattr(pool, "_processes", {}).values()):
+        process.terminate()
+    pool.shutdown(wait=False, cancel_futures=True)
+
+
+@contextlib.contextmanager
+def worker_pool(execution: ExecutionConfig):
+    """Runs every :func:`run_jobs` call inside (with the same ``execution``) on one pool of
+    local worker processes, started once, instead of one pool per call: a pipeline of many
+    short stages (identify's K search) saves each worker's start (importing torch and
+    Drake, a few seconds). Does nothing for the Ray executor. The pool ends with the block,
+    at once on an exception."""
+    if execution.executor != "local":
+        yield
+        return
+    pool = _new_pool(execution)
+    token = _SHARED_POOL.set((pool, execution.workers))
+    try:
+        yield
+    except BaseException:
+        _end(pool)
+        raise
+    finally:
+        _SHARED_POOL.reset(token)
+    pool.shutdown(wait=True)
+
+
+def _local_jobs(function, jobs, execution, progress, unit):
+    shared = _SHARED_POOL.get()
+    pool = shared[0] if shared is not None and shared[1] == execution.workers \
+        else _new_pool(execution)
     try:
         futures = [pool.submit(function, *job) for job in jobs]
         for future in _in_order(futures, progress, unit):
             yield future.result()
     except BaseException as err:
-        for process in list(getattr(pool, "_processes", {}).values()):
-            process.terminate()
-        pool.shutdown(wait=False, cancel_futures=True)
+        _end(pool)
         if isinstance(err, BrokenProcessPool):
             raise BrokenProcessPool(_WORKER_DIED) from err
         raise
-    pool.shutdown(wait=True)
+    if shared is None or pool is not shared[0]:
+        pool.shutdown(wait=True)
 
 
 # ------------------------------------------------------------------------------- Ray tasks

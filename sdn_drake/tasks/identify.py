@@ -11,6 +11,8 @@ score the result.
 """
 
 import copy
+import dataclasses
+import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -23,10 +25,14 @@ from sdn_drake.analysis.plant_modes import analyse_plant_modes
 from sdn_drake.config import config_to_dict
 from sdn_drake.demonstrations import DemonstrationError, Demonstrations
 from sdn_drake.diagrams.plant import load_plant
+from sdn_drake.plant_terms import joint_units
 from sdn_drake.evaluation import mode_agreement
 from sdn_drake.features import StateEncoderSpec
 from sdn_drake.files import atomic_output_dir, write_json, write_text
+from sdn_drake.evaluation import best_mode_matching
 from sdn_drake.laws import PARAMETER_NAMES, PidLawFamily
+from sdn_drake.linear_laws import LinearLawFamily, term_units
+from sdn_drake.models.initialisation import STRATEGY_TEXT, applicable_strategy
 from sdn_drake.models.io import save_model
 from sdn_drake.models.selection import (MODES_FIELD, ModeSelection, ModeSelectionConfig,
                                         checked_mode_count, drop_unused_modes, select_num_modes)
@@ -35,7 +41,16 @@ from sdn_drake.models.training import (SdnConfig, TrainingData, mean_negative_lo
 from sdn_drake.policy import Policy
 from sdn_drake.tasks import figures
 from sdn_drake.tasks.common import provenance
-from sdn_drake.tasks.execution import ExecutionConfig, run_jobs
+from sdn_drake.tasks.execution import ExecutionConfig, run_jobs, worker_pool
+
+
+def identify_sdn_config(**overrides) -> SdnConfig:
+    """identify's training settings: 120 epochs of at most 10 Adam steps of batch 1024 at
+    learning rate 0.03 (one pass over 10,000 samples an epoch; on longer logs each epoch is a
+    random part of them), so one fit is 1,200 steps whatever the log's length."""
+    settings = dict(epochs=120, batch_size=1024, learning_rate=0.03, steps_per_epoch=10)
+    settings.update(overrides)
+    return SdnConfig(**settings)
 
 
 @dataclass
@@ -51,9 +66,9 @@ class IdentifyConfig(Checked):
     modes: str | int = field(default="auto", metadata=MODES_FIELD)
     restarts: int = 5
     encoder: StateEncoderSpec = field(default_factory=StateEncoderSpec)
-    sdn: SdnConfig = field(default_factory=lambda: SdnConfig(epochs=150))
+    sdn: SdnConfig = field(default_factory=lambda: identify_sdn_config())
     selection: ModeSelectionConfig = field(default_factory=lambda: ModeSelectionConfig(
-        epochs=80))
+        restarts=2, epochs=50))
     execution: ExecutionConfig = field(default_factory=ExecutionConfig)
 
     def validate(self):
@@ -68,7 +83,7 @@ class IdentifyConfig(Checked):
     @classmethod
     def quick(cls, **overrides) -> "IdentifyConfig":
         """Small settings for CI and tests (2 restarts, short fits, K up to 4)."""
-        settings = dict(restarts=2, sdn=SdnConfig(epochs=40),
+        settings = dict(restarts=2, sdn=identify_sdn_config(epochs=40),
                         selection=ModeSelectionConfig(max_modes=4, restarts=1, epochs=30))
         settings.update(overrides)
         return cls(**settings)
@@ -76,7 +91,8 @@ class IdentifyConfig(Checked):
 
 @dataclass
 class Law:
-    """One identified mode: its law's parameters (per joint) and its share of the data."""
+    """One identified mode of a PID family: its law's parameters (per joint) and its share of
+    the data."""
 
     mode: int
     share: float
@@ -89,9 +105,21 @@ class Law:
 
 
 @dataclass
+class WeightLaw:
+    """One identified mode of a linear family: every term's weights (per actuator; see
+    :mod:`sdn_drake.linear_laws`), the noise (with the family's floor) and its share."""
+
+    mode: int
+    share: float
+    weights: dict[str, list[float]]
+    noise: list[float]
+    learned: list[str]
+
+
+@dataclass
 class Restart:
-    """One final fit: its marginal NLL (the choice), modes kept, and (evaluation only) its
-    agreement with the demonstrator's modes."""
+    """One final fit: its marginal NLL (the choice), modes kept, the start of its laws, and
+    (evaluation only) its agreement with the demonstrator's modes."""
 
     seed: int
     nll: float
@@ -99,6 +127,16 @@ class Restart:
     seconds: float
     mode_agreement: float | None
     chosen: bool = False
+    start: str = ""
+
+
+@dataclass
+class Doubt:
+    """Something that makes an identification doubtful: ``kind`` (noise, undetermined,
+    restarts, cap, few_samples) and what was found, in words."""
+
+    kind: str
+    message: str
 
 
 @dataclass
@@ -108,7 +146,10 @@ class IdentifyResult:
     out: str
     checkpoint: str
     num_modes: int
-    laws: list[Law]
+    laws: list[Law] | list[WeightLaw]
+    start: dict
+    doubts: list[Doubt]
+    notes: list[str]
     restarts: list[Restart]
     selection: dict | None
     mode_agreement: float | None
@@ -137,7 +178,7 @@ def _fit_job(demos: Demonstrations, family: PidLawFamily, encoder, config: SdnCo
     nll = mean_negative_log_likelihood(model, data)
     save_model(model, path, {"seed": seed, "config": config_to_dict(config),
                              "seconds": history["seconds"], "modes_kept": kept})
-    return {"seed": seed, "nll": nll, "kept": kept,
+    return {"seed": seed, "nll": nll, "kept": kept, "start": history["start"],
             "seconds": time.perf_counter() - t0}
 
 
@@ -153,15 +194,16 @@ def _jobs_mapper(execution: ExecutionConfig, label: str | None):
     return map_jobs
 
 
-def select_stage(demos, family, encoder, config: IdentifyConfig, progress: bool
-                 ) -> ModeSelection:
-    """K chosen from the data (the curve for the report)."""
+def select_stage(demos, family, encoder, config: IdentifyConfig, progress: bool,
+                 verbose: bool) -> ModeSelection:
+    """K chosen from the data (the curve for the report); one line per K on stderr with
+    ``verbose``, and a progress bar of the fits with ``progress``."""
     def report(count):
-        if progress:
+        if verbose:
             print(f"K = {count.num_modes}: held-out NLL {count.heldout_nll:.4f}, training "
                   f"{count.train_nll:.4f} nats/sample, {count.used_modes} modes used",
-                  flush=True)
-    mapper = _jobs_mapper(config.execution, None)
+                  file=sys.stderr, flush=True)
+    mapper = _jobs_mapper(config.execution, "K search fits" if progress else None)
     return select_num_modes(demos, family, encoder, config.sdn, config.selection, config.seed,
                             mapper, report)
 
@@ -184,12 +226,13 @@ def fit_stage(demos, family, encoder, config: IdentifyConfig, num_modes: int,
         if demos.teacher_mode is not None:
             policy = Policy(checkpoints / f"sdn_seed{fit['seed']}.npz")
             agreement = _agreement(policy, demos)
-        rows.append(Restart(fit["seed"], fit["nll"], fit["kept"], fit["seconds"], agreement))
+        rows.append(Restart(fit["seed"], fit["nll"], fit["kept"], fit["seconds"], agreement,
+                            start=fit["start"]))
     min(rows, key=lambda r: r.nll).chosen = True
     return rows
 
 
-def check_sample_period(demos: Demonstrations, family: PidLawFamily):
+def check_sample_period(demos: Demonstrations, family):
     """DemonstrationError unless the demonstrations' sample period (the median step within
     episodes, s) is the law family's ``dt`` to 1 %: the controllers run the law every ``dt``."""
     same = demos.episode[1:] == demos.episode[:-1]
@@ -200,6 +243,68 @@ def check_sample_period(demos: Demonstrations, family: PidLawFamily):
         raise DemonstrationError(f"the demonstrations are sampled every {step:.6g} s (median "
                                  f"step within episodes) but the law family's dt is "
                                  f"{family.dt} s; set dt in the family to the control period")
+
+
+def with_plant(family, plant):
+    """A linear family with ``plant`` as its model where the family names none (ValueError
+    where it names another); a PID family unchanged."""
+    if not isinstance(family, LinearLawFamily) or plant is None:
+        return family
+    if family.plant and family.plant != str(plant):
+        raise ValueError(f"the law family's plant is {family.plant} but --plant is {plant}; "
+                         "give one of them")
+    return family if family.plant else dataclasses.replace(family, plant=str(plant))
+
+
+def action_columns(demos: Demonstrations, family) -> tuple[Demonstrations, list[str]]:
+    """The demonstrations with one action column per actuator of the family, and notes on
+    what was done. Columns of joints the family does not actuate (all of the plant's joints
+    were logged) are left out when they are all zero, and refused otherwise. Every action
+    column must vary: a constant one (an unactuated joint logged as 0, say) would let its
+    law's noise shrink without bound, and the likelihood that chooses K and the restart would
+    measure only that."""
+    notes = []
+    m, n = family.num_actions, family.num_joints
+    if demos.num_actions != m:
+        actuated = list(getattr(family, "actuated_joints", range(n)))
+        if demos.num_actions != n:
+            raise DemonstrationError(f"the demonstrations have {demos.num_actions} action "
+                                     f"columns; the law family has {m} actuators (or give "
+                                     f"all {n} joints' columns)")
+        others = [j for j in range(n) if j not in actuated]
+        moving = [f"u{j}" for j in others if np.any(demos.actions[:, j] != 0)]
+        if moving:
+            raise DemonstrationError(f"action column(s) {', '.join(moving)} are of joints the "
+                                     f"law family does not actuate (actuated_joints "
+                                     f"{actuated}) but are not zero")
+        notes.append(f"action column(s) {', '.join(f'u{j}' for j in others)} of the "
+                     f"unactuated joint(s) {others} are all zero: left out (the family "
+                     f"actuates joints {actuated})")
+        demos = dataclasses.replace(demos, actions=demos.actions[:, actuated])
+    for j in range(demos.num_actions):
+        column = demos.actions[:, j]
+        if np.all(column == column[0]):
+            raise DemonstrationError(
+                f"action column {j} is {column[0]:g} in every sample: its law's noise would "
+                f"shrink without bound, and the likelihood that chooses K would measure only "
+                f"that; record the actuator's real command, or leave the joint out (a linear "
+                f"family with actuated_joints)")
+    return demos, notes
+
+
+def prepare_stage(demos: Demonstrations, family, plant):
+    """(demonstrations, family, notes) checked and fitted to each other before any fitting:
+    the joints, the plant model (loaded, its actuation checked against the family; a linear
+    family's plant terms read it), the sample period, the action columns."""
+    if demos.num_joints != family.num_joints:
+        raise DemonstrationError(f"demonstrations have {demos.num_joints} joints, the law "
+                                 f"family {family.num_joints}")
+    family = with_plant(family, plant)
+    if plant is not None:
+        load_plant(plant, family)       # a wrong model file is refused before any fitting
+    check_sample_period(demos, family)
+    demos, notes = action_columns(demos, family)
+    return demos, family, notes
 
 
 def _observations(policy: Policy, demos: Demonstrations):
@@ -214,27 +319,139 @@ def _agreement(policy: Policy, demos: Demonstrations) -> float:
     return mode_agreement(predicted, truth, policy.num_modes, len(labels))
 
 
-def laws_stage(policy: Policy, demos: Demonstrations) -> list[Law]:
+def laws_stage(policy: Policy, demos: Demonstrations) -> list:
     """The identified laws and each mode's share of the demonstrations."""
     modes = np.asarray(policy.mode(_observations(policy, demos)))
+    family = policy.family
     rows = []
     for k in range(policy.num_modes):
         p = policy.parameters(k)
-        rows.append(Law(k, float(np.mean(modes == k)),
-                        *[np.asarray(p[name], float).tolist() for name in ("kp", "kd", "ki",
-                                                                         "reference")],
-                        np.exp(np.asarray(p["log_noise"], float)).tolist(),
-                        list(policy.family.learned)))
+        share = float(np.mean(modes == k))
+        noise = family.noise(p["log_noise"]).tolist()
+        if isinstance(family, LinearLawFamily):
+            rows.append(WeightLaw(k, share, {t: np.asarray(p[t], float).tolist()
+                                             for t in family.terms[:-1]}, noise,
+                                  list(family.learned)))
+        else:
+            rows.append(Law(k, share, *[np.asarray(p[name], float).tolist()
+                                        for name in ("kp", "kd", "ki", "reference")],
+                            noise, list(family.learned)))
     return rows
 
 
-def units(family: PidLawFamily) -> dict:
-    """Units of the law table (revolute joints; prismatic joints read m for rad)."""
+def units(family, plant=None) -> dict:
+    """Units of the law table (revolute joints; prismatic joints read m for rad, unless the
+    plant model says which joints are prismatic)."""
+    if isinstance(family, LinearLawFamily):
+        joint = (joint_units(family.plant or plant) if (family.plant or plant)
+                 else ["rad"] * family.num_joints)
+        action = "/".join(sorted({"N" if joint[j] == "m" else "N·m"
+                                  for j in family.actuated_joints}))
+        return {"u": action, "noise": action, "terms": term_units(family, joint, action)}
     if family.actuation == "acceleration":
         return {"u": "rad/s^2", "kp": "1/s^2", "kd": "1/s", "ki": "1/s^3", "reference": "rad",
                 "noise": "rad/s^2"}
     return {"u": "N·m", "kp": "N·m/rad", "kd": "N·m·s/rad", "ki": "N·m/(rad·s)",
             "reference": "rad", "noise": "N·m"}
+
+
+NOISE_RATIO = 5.0
+"""A mode whose noise is this many times the median of the other modes' is doubtful."""
+RESTART_NLL_SPREAD = 0.1
+"""Restarts whose NLL spans more than this (nats per sample) disagree."""
+RESTART_LAW_DIFFERENCE = 0.05
+"""The relative difference of the two best restarts' laws above which they disagree."""
+SAMPLES_PER_PARAMETER = 10
+
+
+def _mode_parameters(policy: Policy, k: int) -> np.ndarray:
+    family = policy.family
+    p = policy.parameters(k)
+    names = family.terms[:-1] if isinstance(family, LinearLawFamily) else \
+        [n for n in PARAMETER_NAMES if n != "log_noise"]
+    return np.concatenate([np.asarray(p[name], float).ravel() for name in names])
+
+
+def _undetermined(policy: Policy, demos: Demonstrations, modes: np.ndarray) -> list[str]:
+    """The learned parameters whose feature never varies on their mode's samples."""
+    family = policy.family
+    found = []
+    if isinstance(family, LinearLawFamily):
+        direct, pfl, _, _ = family.law_inputs(demos.states)
+        columns = {t: direct[:, i] for i, t in enumerate(family.features)}
+        columns.update({f"pfl:{t}": pfl[:, i] for i, t in enumerate(family.pfl_features)})
+        checks = [(t, columns[t]) for t in family.learned
+                  if t in columns and family._parsed.get(t.removeprefix("pfl:")) != [("one",)]]
+    else:
+        n = family.num_joints
+        checks = []
+        for j in range(n):
+            for name, column in (("kp", demos.states[:, j]), ("kd", demos.states[:, n + j])):
+                if name in family.learned:
+                    checks.append((f"{name}[{j}]", column))
+    for k in range(policy.num_modes):
+        rows = modes == k
+        if rows.sum() < 2:
+            continue
+        for name, column in checks:
+            values = column[rows]
+            if np.ptp(values) <= 1e-9 * (1.0 + np.abs(values).max()):
+                found.append(f"mode {k}: {name} (its feature is {values[0]:g} in every sample "
+                             f"of the mode)")
+    return found
+
+
+def doubts_stage(policy: Policy, demos: Demonstrations, restarts: list[Restart],
+                 selection: ModeSelection | None, checkpoints: Path,
+                 max_modes: int | None) -> list[Doubt]:
+    """What makes this identification doubtful (see :class:`Doubt`); empty when nothing
+    does."""
+    doubts = []
+    family = policy.family
+    modes = np.asarray(policy.mode(_observations(policy, demos)))
+    noise = np.array([family.noise(policy.parameters(k)["log_noise"])
+                      for k in range(policy.num_modes)])          # (K, m)
+    for k in range(policy.num_modes):
+        others = np.delete(noise, k, axis=0)
+        if len(others) and np.any(noise[k] > NOISE_RATIO * np.median(others, axis=0)):
+            doubts.append(Doubt("noise", f"mode {k}'s noise {_numbers(noise[k])} is more than "
+                                f"{NOISE_RATIO:g} times the other modes' (median "
+                                f"{_numbers(np.median(others, axis=0))}): its law may be a "
+                                f"poor fit, or several laws merged"))
+        count = int(np.sum(modes == k))
+        if count < SAMPLES_PER_PARAMETER * family.num_learned:
+            doubts.append(Doubt("few_samples", f"mode {k} is active on {count} samples, fewer "
+                                f"than {SAMPLES_PER_PARAMETER} per learned parameter "
+                                f"({family.num_learned}): its law rests on few "
+                                f"demonstrations"))
+    for item in _undetermined(policy, demos, modes):
+        doubts.append(Doubt("undetermined", f"{item}: the data cannot determine it"))
+    if len(restarts) > 1:
+        nll = np.array([r.nll for r in restarts])
+        if np.ptp(nll) > RESTART_NLL_SPREAD:
+            doubts.append(Doubt("restarts", f"the restarts' NLL spans {nll.min():.4f} to "
+                                f"{nll.max():.4f} nats/sample: the fit depends on its start "
+                                f"(more restarts, or longer fits, may find better)"))
+        order = sorted(restarts, key=lambda r: r.nll)
+        other = Policy(checkpoints / f"sdn_seed{order[1].seed}.npz")
+        if other.num_modes == policy.num_modes:
+            matching = best_mode_matching(modes, np.asarray(other.mode(_observations(
+                other, demos))), policy.num_modes, other.num_modes)
+            worst = max(np.linalg.norm(_mode_parameters(policy, a) - _mode_parameters(other, b))
+                        / max(np.linalg.norm(_mode_parameters(other, b)), 1e-12)
+                        for a, b in matching.items())
+            if worst > RESTART_LAW_DIFFERENCE:
+                doubts.append(Doubt("restarts", f"the two best restarts (seeds {order[0].seed}, "
+                                    f"{order[1].seed}) differ in a law by {100 * worst:.1f} % "
+                                    f"(relative norm of its parameters)"))
+        else:
+            doubts.append(Doubt("restarts", f"the two best restarts keep {policy.num_modes} "
+                                f"and {other.num_modes} modes"))
+    if selection is not None and max_modes is not None and selection.chosen >= max_modes:
+        doubts.append(Doubt("cap", f"K = {selection.chosen} is the largest the search tried "
+                            f"(selection.max_modes): raise it to see whether more modes "
+                            f"help"))
+    return doubts
 
 
 def figures_stage(work: Path, policy: Policy, demos: Demonstrations,
@@ -270,38 +487,42 @@ def demonstration_summary(demos: Demonstrations) -> dict:
 
 
 # --------------------------------------------------------------------------- pipeline
-def run_identify(demos: Demonstrations, family: PidLawFamily, out,
-                 config: IdentifyConfig | None = None, plant=None, encoder=None,
-                 progress: bool = True, force: bool = False, inputs=()) -> IdentifyResult:
+def run_identify(demos: Demonstrations, family, out, config: IdentifyConfig | None = None,
+                 plant=None, encoder=None, progress: bool = True, force: bool = False,
+                 inputs=(), verbose: bool = True) -> IdentifyResult:
     """Runs every stage and writes ``out`` atomically (see :func:`sdn_drake.files.
     atomic_output_dir`); returns the result with the chosen controller loaded as ``policy``.
 
     Args:
         demos: the demonstrations (with images for an image encoder).
-        family: the law family of every mode.
+        family: the law family of every mode (PID, or linear: :mod:`sdn_drake.families`).
         out: the output folder.
         config: an IdentifyConfig (default: IdentifyConfig()).
-        plant: a model file (SDF/URDF path or package:// URL) of the fully actuated plant;
-            when given every mode is analysed on it (``stability.json``).
+        plant: a model file (SDF/URDF path or package:// URL) of the plant; its actuation is
+            checked against the family, a linear family's plant terms read it, and every mode
+            is analysed on it (``stability.json``).
         encoder: what the switch reads (default: ``config.encoder``, a state MLP; pass an
             ``ImageEncoderSpec`` for camera images).
+        progress: progress bars of the fits.
         inputs: files the command read (the output folder may not hold them).
+        verbose: one stderr line per K of the search, per note and per doubt (the command
+            line's, whatever its --no-progress; the result holds them all either way).
     """
     config = IdentifyConfig() if config is None else config
     encoder = config.encoder if encoder is None else encoder
-    if demos.num_joints != family.num_joints:
-        raise DemonstrationError(f"demonstrations have {demos.num_joints} joints, the law "
-                                 f"family {family.num_joints}")
-    check_sample_period(demos, family)
-    if plant is not None:
-        load_plant(plant, family)       # a wrong model file is refused before any fitting
+    demos, family, notes = prepare_stage(demos, family, plant)
+    start = applicable_strategy(family, config.sdn.init)
+    if verbose:
+        for note in notes:
+            print(f"note: {note}", file=sys.stderr, flush=True)
     started = time.perf_counter()
     timings = {}
-    with atomic_output_dir(out, inputs=inputs, force=force) as work:
+    with atomic_output_dir(out, inputs=inputs, force=force) as work, \
+            worker_pool(config.execution):
         selection = None
         if config.modes == "auto":
             t0 = time.perf_counter()
-            selection = select_stage(demos, family, encoder, config, progress)
+            selection = select_stage(demos, family, encoder, config, progress, verbose)
             timings["selection_s"] = time.perf_counter() - t0
             num_modes = selection.chosen
         else:
@@ -315,6 +536,11 @@ def run_identify(demos: Demonstrations, family: PidLawFamily, out,
         checkpoint.write_bytes((work / "checkpoints" / f"sdn_seed{chosen.seed}.npz")
                                .read_bytes())
         policy = Policy(checkpoint)
+        doubts = doubts_stage(policy, demos, restarts, selection, work / "checkpoints",
+                              config.selection.max_modes if selection is not None else None)
+        for doubt in doubts if verbose else ():
+            print(f"warning: doubtful identification ({doubt.kind}): {doubt.message}",
+                  file=sys.stderr, flush=True)
         stability = None
         if plant is not None:
             t0 = time.perf_counter()
@@ -326,11 +552,13 @@ def run_identify(demos: Demonstrations, family: PidLawFamily, out,
         timings["total_s"] = time.perf_counter() - started
         result = IdentifyResult(
             out=str(out), checkpoint="sdn.npz", num_modes=policy.num_modes,
-            laws=laws_stage(policy, demos), restarts=restarts,
+            laws=laws_stage(policy, demos),
+            start={"strategy": start, "description": STRATEGY_TEXT[start]},
+            doubts=doubts, notes=notes, restarts=restarts,
             selection=None if selection is None else selection.to_dict(),
-            mode_agreement=chosen.mode_agreement, units=units(family), stability=stability,
-            demonstrations=demonstration_summary(demos), config=config_to_dict(config),
-            timings=timings, provenance=provenance())
+            mode_agreement=chosen.mode_agreement, units=units(family, plant),
+            stability=stability, demonstrations=demonstration_summary(demos),
+            config=config_to_dict(config), timings=timings, provenance=provenance())
         write_json(work / "metrics.json", result.to_dict())
         write_text(work / "report.md", identify_report(result, family, figure_names))
     result.policy = Policy(Path(out) / "sdn.npz")
@@ -338,25 +566,57 @@ def run_identify(demos: Demonstrations, family: PidLawFamily, out,
 
 
 def _numbers(values, digits: int = 4) -> str:
-    return ", ".join(f"{v:.{digits}g}" for v in values)
+    return ", ".join(f"{v:.{digits}g}" for v in np.ravel(values))
 
 
-def identify_report(result: IdentifyResult, family: PidLawFamily, figure_names) -> str:
-    """report.md: the law table (units), mode usage, the K curve, restarts, stability."""
+def _law_table(result: IdentifyResult, family) -> list[str]:
     u = result.units
-    lines = ["# Identified hybrid PID controller", "",
-             f"Made by `sdn-drake identify` from {result.demonstrations['samples']} samples in "
-             f"{result.demonstrations['episodes']} episodes ({family.num_joints} joints, "
-             f"{family.actuation} law, control period {family.dt} s). Learned per mode: "
-             f"{', '.join(family.learned)}; fixed: "
-             f"{', '.join(n for n in PARAMETER_NAMES if n not in family.learned)}.", "",
-             f"## Laws ({result.num_modes} modes)", "",
-             f"Per joint; u = kp (q - reference) + kd v (+ ki integral), u in {u['u']}.", "",
+    if isinstance(family, LinearLawFamily):
+        terms = family.terms[:-1]
+        lines = [f"u = sum of weight x feature over the terms (PFL terms through the plant's "
+                 f"collocated partial feedback linearisation), clipped; u in {u['u']}, one "
+                 f"weight per actuator (joints {list(family.actuated_joints)}). Fixed: "
+                 f"{', '.join(family.fixed) or 'none'}.", "",
+                 "| mode | share | " + " | ".join(f"{t} ({u['terms'][t]})" for t in terms)
+                 + f" | noise ({u['noise']}) |", "|---|---|" + "---|" * (len(terms) + 1)]
+        for law in result.laws:
+            lines.append(f"| {law.mode} | {law.share:.3f} | "
+                         + " | ".join(_numbers(law.weights[t]) for t in terms)
+                         + f" | {_numbers(law.noise)} |")
+        return lines
+    lines = [f"Per joint; u = kp (q - reference) + kd v (+ ki integral), u in {u['u']}.", "",
              f"| mode | share | kp ({u['kp']}) | kd ({u['kd']}) | reference ({u['reference']}) "
              f"| noise ({u['noise']}) |", "|---|---|---|---|---|---|"]
     for law in result.laws:
         lines.append(f"| {law.mode} | {law.share:.3f} | {_numbers(law.kp)} | {_numbers(law.kd)} "
                      f"| {_numbers(law.reference)} | {_numbers(law.noise)} |")
+    return lines
+
+
+def identify_report(result: IdentifyResult, family, figure_names) -> str:
+    """report.md: the law table (units), the start, doubts, mode usage, the K curve, restarts,
+    stability."""
+    linear = isinstance(family, LinearLawFamily)
+    kind = "linear-in-parameters" if linear else "PID"
+    learned = ", ".join(family.learned)
+    fixed = (", ".join(family.fixed) or "none") if linear else \
+        ", ".join(n for n in PARAMETER_NAMES if n not in family.learned)
+    actuators = (f"{family.num_actions} actuator(s) on joints {list(family.actuated_joints)}, "
+                 if linear else "")
+    lines = [f"# Identified hybrid {kind} controller", "",
+             f"Made by `sdn-drake identify` from {result.demonstrations['samples']} samples in "
+             f"{result.demonstrations['episodes']} episodes ({family.num_joints} joints, "
+             f"{actuators}{family.actuation} law, control period {family.dt} s). Learned per "
+             f"mode: {learned}; fixed: {fixed}.", "",
+             f"Start of the laws: **{result.start['strategy']}** "
+             f"({result.start['description']}).", ""]
+    lines += [f"Note: {note}." for note in result.notes] + ([""] if result.notes else [])
+    lines += ["## Doubts", ""]
+    lines += ([f"- **{d.kind}**: {d.message}" for d in result.doubts] if result.doubts else
+              ["None found (noise of each mode against the others', parameters the data "
+               "cannot determine, restarts that disagree, K at the search's cap, modes on "
+               "few samples)."])
+    lines += ["", f"## Laws ({result.num_modes} modes)", ""] + _law_table(result, family)
     if result.selection is not None:
         s = result.selection
         dropped = ([f"The final fits at K = {s['chosen']} left "
@@ -375,25 +635,32 @@ def identify_report(result: IdentifyResult, family: PidLawFamily, figure_names) 
             lines.append(f"| {c['num_modes']} | {c['heldout_nll']:.4f} | {c['train_nll']:.4f} "
                          f"| {c['bic_per_sample']:.4f} | {c['used_modes']} |")
     lines += ["", "## Restarts (chosen by marginal NLL, no labels)", "",
-              "| seed | NLL (nats/sample) | modes kept | agreement with demonstrator | chosen |",
-              "|---|---|---|---|---|"]
+              "| seed | NLL (nats/sample) | modes kept | start | agreement with demonstrator "
+              "| chosen |", "|---|---|---|---|---|---|"]
     for r in result.restarts:
         agreement = "–" if r.mode_agreement is None else f"{r.mode_agreement:.4f}"
-        lines.append(f"| {r.seed} | {r.nll:.4f} | {r.modes_kept} | {agreement} | "
+        lines.append(f"| {r.seed} | {r.nll:.4f} | {r.modes_kept} | {r.start} | {agreement} | "
                      f"{'yes' if r.chosen else ''} |")
     if result.stability is not None:
-        lines += ["", "## Each mode held fixed on the plant (`stability.json`)", "",
-                  "| mode | equilibrium q | offset from reference | max Re(eig) (1/s) | verdict "
-                  "| mode active there |", "|---|---|---|---|---|---|"]
-        for m in result.stability["modes"]:
-            eq = m["equilibrium"]
-            lines.append(
-                f"| {m['mode']} | {'–' if eq is None else _numbers(eq[:family.num_joints])} | "
-                f"{'–' if eq is None else _numbers(m['offset_from_reference'], 3)} | "
-                f"{'–' if eq is None else format(m['max_real_eigenvalue'], '.3g')} | "
-                f"{m['verdict']} | {m.get('mode_active_at_equilibrium', '–')} |")
+        lines += ["", "## Each mode held fixed on the plant (`stability.json`)", ""]
+        lines += stability_table(result.stability, family.num_joints)
     lines += ["", "## Figures", ""] + [f"![{n}]({n})" for n in figure_names]
     p = result.provenance
     lines += ["", "---", "", f"Made by sdn-drake {p['sdn_drake']} (commit {p['commit']}) with "
               f"drake {p['drake']}, torch {p['torch']}; the config is in `metrics.json`.", ""]
     return "\n".join(lines)
+
+
+def stability_table(stability: dict, num_joints: int) -> list[str]:
+    """The per-mode analysis (``stability.json``) as Markdown table lines."""
+    lines = ["| mode | equilibrium q | offset from reference | max Re(eig) (1/s) | verdict "
+             "| mode active there |", "|---|---|---|---|---|---|"]
+    for m in stability["modes"]:
+        eq = m["equilibrium"]
+        offset = m.get("offset_from_reference")
+        lines.append(
+            f"| {m['mode']} | {'–' if eq is None else _numbers(eq[:num_joints])} | "
+            f"{'–' if offset is None else _numbers(offset, 3)} | "
+            f"{'–' if eq is None else format(m['max_real_eigenvalue'], '.3g')} | "
+            f"{m['verdict']} | {m.get('mode_active_at_equilibrium', '–')} |")
+    return lines
