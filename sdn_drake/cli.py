@@ -151,8 +151,13 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--restarts", type=_positive_int, default=None,
                    help="final fits, the one of lowest NLL kept (default 5; 2 with --quick)")
     _settings_options(i, "defaults, --config and the options")
-    a = sub.add_parser("analyse", help="per-mode stability analysis of a pendulum SDN checkpoint")
-    a.add_argument("checkpoint", type=Path, help="an SDN checkpoint (.npz) of the pendulum family")
+    a = sub.add_parser("analyse", help="per-mode stability analysis of an SDN checkpoint: of "
+                       "the pendulum family, or with --plant of any family on any plant")
+    a.add_argument("checkpoint", type=Path, help="an SDN checkpoint (.npz)")
+    a.add_argument("--plant", default=None,
+                   help="model file (.sdf/.urdf, or package:// URL): analyse every mode held "
+                   "fixed on this plant (equilibria, Linearize, region of attraction) instead "
+                   "of the pendulum analysis")
     a.add_argument("--swing-up-episodes", type=_positive_int, default=100,
                    help="SDN swing-ups simulated for the composition check")
     a.add_argument("--seed", type=_seed, default=0, help="seed of the swing-up start states")
@@ -266,6 +271,11 @@ def _run(args) -> int:
                              args.epochs, progress=not args.no_progress,
                              inits=tuple(args.inits), seed=args.seed)
         print(f"summary: {args.out / 'sweep.md'}")
+    elif args.command == "analyse" and args.plant is not None:
+        from sdn_drake.tasks.stability import analyse_plant_to_folder
+
+        analyse_plant_to_folder(args.checkpoint, args.plant, args.out, force=args.force)
+        print(f"report: {args.out / 'stability.md'}")
     elif args.command == "analyse":
         from sdn_drake.tasks.stability import analyse_to_folder
 

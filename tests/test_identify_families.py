@@ -172,7 +172,17 @@ def test_identify_recovers_drakes_acrobot_controller(tmp_path):
     assert row["region_of_attraction"]["boundary_converged"] == \
         row["region_of_attraction"]["boundary_checks"]
     report = (tmp_path / "out" / "report.md").read_text()
-    assert "pfl:q1" in report and "energy*v1" in report
+    assert "pfl:q1" in report and "energy*v1" in report and "boundary states converge" in report
+    # sdn-drake analyse --plant gives the same analysis for the checkpoint alone
+    from sdn_drake.cli import main
+    assert main(["analyse", str(tmp_path / "out" / "sdn.npz"), "--plant", system.model,
+                 "--out", str(tmp_path / "analysis"), "--no-progress"]) == 0
+    again = json.loads((tmp_path / "analysis" / "stability.json").read_text())
+    assert [m["verdict"] for m in again["modes"]] == \
+        [m["verdict"] for m in result.stability["modes"]]
+    assert again["modes"][balance]["region_of_attraction"]["level"] == \
+        row["region_of_attraction"]["level"]
+    assert "boundary states converge" in (tmp_path / "analysis" / "stability.md").read_text()
 
 
 def test_the_command_prints_each_k_of_the_search_without_progress_bars(tmp_path, capsys):
@@ -190,3 +200,36 @@ def test_the_command_prints_each_k_of_the_search_without_progress_bars(tmp_path,
     curve = json.loads((tmp_path / "out" / "metrics.json").read_text())["selection"]["curve"]
     assert [int(line.split()[2].rstrip(":")) for line in lines] == \
         [point["num_modes"] for point in curve]
+
+
+LIMITED_JOINT_URDF = """<?xml version="1.0"?>
+<robot name="limited">
+  <link name="base"/>
+  <link name="arm">
+    <inertial><origin xyz="0 0 -0.5"/><mass value="1"/>
+      <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial>
+  </link>
+  <joint name="base_weld" type="fixed"><parent link="world"/><child link="base"/></joint>
+  <joint name="shoulder" type="revolute"><parent link="base"/><child link="arm"/>
+    <axis xyz="0 1 0"/><limit lower="-1.0" upper="1.0" effort="10" velocity="10"/></joint>
+  <transmission type="SimpleTransmission" name="t">
+    <actuator name="motor"/><joint name="shoulder"/><mechanicalReduction>1</mechanicalReduction>
+  </transmission>
+</robot>
+"""
+
+
+def test_a_reference_outside_the_joint_limits_is_one_line(tmp_path, capsys):
+    from sdn_drake.cli import main
+    demos, _ = _setpoint_demos(samples=400)
+    demos.save(tmp_path / "demos.npz")
+    (tmp_path / "robot.urdf").write_text(LIMITED_JOINT_URDF)
+    (tmp_path / "family.yaml").write_text("num_joints: 1\nlearned: [kp, kd]\n"
+                                          "fixed: {reference: [2.0]}\ndt: 0.05\n")
+    code = main(["identify", str(tmp_path / "demos.npz"), "--family",
+                 str(tmp_path / "family.yaml"), "--plant", str(tmp_path / "robot.urdf"),
+                 "--modes", "1", "--quick", "--workers", "1", "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1, err
+    assert "reference for joint 0 (2) is outside the joint's position limits [-1, 1]" in err
+    assert not (tmp_path / "out").exists()

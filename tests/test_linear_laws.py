@@ -221,3 +221,4 @@ def test_linearize_of_the_learned_loop_is_the_lqr_loop(tmp_path, acrobot):
     ad_context = autodiff.CreateDefaultContext()
     autodiff.get_input_port(0).FixValue(ad_context, [AutoDiffXd(v) for v in [0.1, 0, 0, 0]])
     assert np.isfinite(autodiff.get_output_port(0).Eval(ad_context)[0].value())
+

@@ -60,13 +60,34 @@ def check_actuation(plant: MultibodyPlant, model, family=None):
                               f"{family.num_joints}")
 
 
+def check_reference(plant: MultibodyPlant, model, family):
+    """PlantModelError when the family's fixed reference puts a joint outside the model's
+    position limits (a setpoint the plant cannot reach)."""
+    if isinstance(family, LinearLawFamily):
+        reference = family.reference_state[:family.num_joints] if family.reference else None
+    else:
+        reference = family.fixed.get("reference")
+    if reference is None:
+        return
+    reference = np.broadcast_to(np.asarray(reference, dtype=float), (plant.num_positions(),))
+    lower, upper = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
+    for j, (value, low, high) in enumerate(zip(reference, lower, upper)):
+        if not low <= value <= high:
+            raise PlantModelError(f"{model}: the law family's reference for joint {j} "
+                                  f"({value:g}) is outside the joint's position limits "
+                                  f"[{low:g}, {high:g}]")
+
+
 def load_plant(model, family=None) -> MultibodyPlant:
     """A finalised continuous-time MultibodyPlant of ``model``, its actuation checked against
-    ``family`` (:func:`check_actuation`; fully actuated when no family is given)."""
+    ``family`` (:func:`check_actuation`; fully actuated when no family is given) and the
+    family's reference against the joint limits (:func:`check_reference`)."""
     plant = MultibodyPlant(0.0)
     add_model(plant, model)
     plant.Finalize()
     check_actuation(plant, model, family)
+    if family is not None:
+        check_reference(plant, model, family)
     return plant
 
 

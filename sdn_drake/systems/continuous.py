@@ -25,7 +25,7 @@ from pydrake.systems.framework import LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from sdn_drake.laws import PidLawFamily
-from sdn_drake.linear_laws import _wrap, clip_scalar
+from sdn_drake.linear_laws import _wrap, clip_scalar, drake_scalar_arithmetic
 from sdn_drake.policy import Policy
 
 
@@ -45,12 +45,13 @@ def pid_law_mean(family: PidLawFamily, params: dict, x):
     scalar type (an object array; wrapped errors wrap by whole turns of the value)."""
     n = family.num_joints
     q, v = x[:n], x[n:]
-    e = np.asarray(q, dtype=object) - params["reference"]
-    mask = family.wrap_mask
-    if mask.any():
-        e = np.array([_wrap(np.array([e_j], dtype=object))[0] if wrap else e_j
-                      for e_j, wrap in zip(e, mask)], dtype=object)
-    return params["kp"] * e + params["kd"] * np.asarray(v, dtype=object)
+    with drake_scalar_arithmetic(np.asarray(q, dtype=object)):
+        e = np.asarray(q, dtype=object) - params["reference"]
+        mask = family.wrap_mask
+        if mask.any():
+            e = np.array([_wrap(np.array([e_j], dtype=object))[0] if wrap else e_j
+                          for e_j, wrap in zip(e, mask)], dtype=object)
+        return params["kp"] * e + params["kd"] * np.asarray(v, dtype=object)
 
 
 def _law_controller(T):

@@ -418,13 +418,21 @@ def mode_sequence_figure(path, modes, num_modes: int, demos, episodes: int = 4):
 
 def mode_projections_figure(path, policy, states):
     """Several joints: the demonstrations' states projected on pairs of coordinates
-    (positions, and each joint's (q, v)), coloured by identified mode."""
+    (positions, and each joint's (q, v)), coloured by identified mode. A joint the family
+    wraps is drawn on one turn about the family's reference (a linear family's reference
+    state, else 0)."""
     n = states.shape[1] // 2
+    modes = policy.mode(states)
+    family = policy.family
+    centre = np.asarray(getattr(family, "reference_state", np.zeros(2 * n)))[:n]
+    wrap = np.asarray(family.wrap_mask, dtype=bool)
+    states = np.array(states, dtype=float)
+    states[:, :n] = np.where(wrap, centre + wrap_angle(states[:, :n] - centre),
+                             states[:, :n])
     pairs = [(i, j) for i in range(n) for j in range(i + 1, n)][:3]
     pairs += [(j, n + j) for j in range(n)][:3]
     names = [f"q{j}" for j in range(n)] + [f"v{j}" for j in range(n)]
     k = policy.num_modes
-    modes = policy.mode(states)
     fig = Figure(figsize=(4 * len(pairs), 3.6), constrained_layout=True)
     axes = np.atleast_1d(fig.subplots(1, len(pairs), squeeze=False)[0])
     for ax, (a, b) in zip(axes, pairs):

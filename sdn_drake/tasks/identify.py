@@ -39,7 +39,7 @@ from sdn_drake.models.selection import (MODES_FIELD, ModeSelection, ModeSelectio
 from sdn_drake.models.training import (SdnConfig, TrainingData, mean_negative_log_likelihood,
                                        train_sdn)
 from sdn_drake.policy import Policy
-from sdn_drake.tasks import figures
+from sdn_drake.tasks import figures, reports
 from sdn_drake.tasks.common import provenance
 from sdn_drake.tasks.execution import ExecutionConfig, run_jobs, worker_pool
 
@@ -643,24 +643,9 @@ def identify_report(result: IdentifyResult, family, figure_names) -> str:
                      f"{'yes' if r.chosen else ''} |")
     if result.stability is not None:
         lines += ["", "## Each mode held fixed on the plant (`stability.json`)", ""]
-        lines += stability_table(result.stability, family.num_joints)
+        lines += reports.plant_stability_table(result.stability, family.num_joints)
     lines += ["", "## Figures", ""] + [f"![{n}]({n})" for n in figure_names]
     p = result.provenance
     lines += ["", "---", "", f"Made by sdn-drake {p['sdn_drake']} (commit {p['commit']}) with "
               f"drake {p['drake']}, torch {p['torch']}; the config is in `metrics.json`.", ""]
     return "\n".join(lines)
-
-
-def stability_table(stability: dict, num_joints: int) -> list[str]:
-    """The per-mode analysis (``stability.json``) as Markdown table lines."""
-    lines = ["| mode | equilibrium q | offset from reference | max Re(eig) (1/s) | verdict "
-             "| mode active there |", "|---|---|---|---|---|---|"]
-    for m in stability["modes"]:
-        eq = m["equilibrium"]
-        offset = m.get("offset_from_reference")
-        lines.append(
-            f"| {m['mode']} | {'–' if eq is None else _numbers(eq[:num_joints])} | "
-            f"{'–' if offset is None else _numbers(offset, 3)} | "
-            f"{'–' if eq is None else format(m['max_real_eigenvalue'], '.3g')} | "
-            f"{m['verdict']} | {m.get('mode_active_at_equilibrium', '–')} |")
-    return lines

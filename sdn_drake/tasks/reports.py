@@ -603,3 +603,41 @@ def sweep_report(rows: list[dict], effects: list[dict]) -> str:
                          f"{e['all_goals_share_with']:.0%} / {e['all_goals_share_without']:.0%} | "
                          f"{e['runs_with']} / {e['runs_without']} | {p} |")
     return "\n".join(lines) + "\n"
+
+
+def plant_stability_table(stability: dict, num_joints: int) -> list[str]:
+    """The per-mode analysis on a plant (``analyse_plant_modes``, ``stability.json``) as
+    Markdown table lines: equilibrium, offset from the law's reference, eigenvalues, verdict,
+    whether the switch keeps the mode there, and the certified region of attraction."""
+    def numbers(values, digits=4):
+        return ", ".join(f"{v:.{digits}g}" for v in values)
+    lines = ["| mode | equilibrium q | offset from reference | max Re(eig) (1/s) | verdict "
+             "| mode active there | region of attraction |", "|---|---|---|---|---|---|---|"]
+    for m in stability["modes"]:
+        eq = m["equilibrium"]
+        offset = m.get("offset_from_reference")
+        roa = m.get("region_of_attraction")
+        if not roa:
+            region = "–"
+        elif not roa["certified"]:
+            region = f"not certified: {roa['reason']}"
+        else:
+            region = (f"(x − x*)ᵀP(x − x*) ≤ {roa['level']:.3g} (limited by {roa['limited_by']});"
+                      f" half-widths {numbers(roa['half_widths'], 3)}; "
+                      f"{roa['boundary_converged']}/{roa['boundary_checks']} boundary states "
+                      f"converge")
+        lines.append(
+            f"| {m['mode']} | {'–' if eq is None else numbers(eq[:num_joints])} | "
+            f"{'–' if offset is None else numbers(offset, 3)} | "
+            f"{'–' if eq is None else format(m['max_real_eigenvalue'], '.3g')} | "
+            f"{m['verdict']} | {m.get('mode_active_at_equilibrium', '–')} | {region} |")
+    return lines
+
+
+def plant_stability_report(stability: dict, num_joints: int) -> str:
+    """``stability.md`` of ``sdn-drake analyse --plant``: every mode on the plant."""
+    lines = [f"# Modes of {stability.get('checkpoint', 'the SDN')} on {stability['plant']}", "",
+             f"{stability['joints']} joints, {stability['actuators']} actuators "
+             f"({stability['actuation']}).", "", *plant_stability_table(stability, num_joints),
+             "", stability["notes"], ""]
+    return "\n".join(lines)

@@ -1,9 +1,11 @@
 """``sdn-drake analyse`` and the pipeline's stability stage: analyse a pendulum SDN checkpoint
-and write stability.json, stability.md and its figures."""
+and write stability.json, stability.md and its figures; or (``--plant``) any SDN checkpoint's
+modes on the plant of a model file."""
 
 from pathlib import Path
 
 from sdn_drake.analysis.pendulum import analyse_pendulum_checkpoint
+from sdn_drake.analysis.plant_modes import analyse_plant_modes
 from sdn_drake.files import atomic_output_dir, write_json, write_text
 from sdn_drake.policy import Policy
 from sdn_drake.systems.learned import as_policy
@@ -49,3 +51,19 @@ def stability_summary(stability: dict) -> dict:
             k: v for k, v in whole["balance"].items() if k != "boundary"}}
     return {"modes": modes, "sequential_composition": stability["sequential_composition"],
             "whole_controller": whole, "file": "stability/stability.json"}
+
+
+def analyse_plant_to_folder(checkpoint, plant, out, force: bool = False) -> dict:
+    """Every mode of any SDN checkpoint held fixed on the plant of the model file ``plant``
+    (:func:`~sdn_drake.analysis.plant_modes.analyse_plant_modes`: equilibria, Linearize,
+    verdict, region of attraction), written atomically to ``out``: stability.json and
+    stability.md."""
+    policy = as_policy(checkpoint)
+    inputs = [policy.path] + ([Path(plant)] if Path(str(plant)).exists() else [])
+    with atomic_output_dir(out, inputs=inputs, force=force) as work:
+        result = analyse_plant_modes(plant, policy)
+        result["checkpoint"] = str(policy.path)
+        write_json(work / "stability.json", result)
+        write_text(work / "stability.md",
+                   reports.plant_stability_report(result, policy.num_joints))
+        return result
