@@ -45,8 +45,58 @@ def wrap_angle(angle):
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
+class PackedParameters:
+    """How a law family packs one mode's parameters, shared by every family: the learned
+    parameters (``learned``, in that order), each one value per actuator
+    (``num_actions``), side by side in one vector (a column of the SDN's bias-free output
+    layer); the others take ``default(name)``. A family gives ``parameter_names`` (all of
+    them), ``learned``, ``num_actions`` and ``default``."""
+
+    @property
+    def num_learned(self) -> int:
+        """Length of one mode's packed parameter vector."""
+        return self.num_actions * len(self.learned)
+
+    def packed_slices(self) -> dict[str, slice]:
+        """Where each learned parameter lies in a packed vector."""
+        m = self.num_actions
+        return {name: slice(i * m, (i + 1) * m) for i, name in enumerate(self.learned)}
+
+    def unpack(self, packed) -> dict[str, np.ndarray]:
+        """Packed parameters (..., num_learned) -> every parameter (..., m)."""
+        packed = np.asarray(packed, dtype=float)
+        if packed.shape[-1] != self.num_learned:
+            raise ValueError(f"expected {self.num_learned} packed law parameters, "
+                             f"got shape {packed.shape}")
+        slices = self.packed_slices()
+        shape = packed.shape[:-1] + (self.num_actions,)
+        params = {}
+        for name in self.parameter_names:
+            if name in slices:
+                params[name] = packed[..., slices[name]]
+            else:
+                value = self.default(name)
+                # (A single law needs no broadcast: this runs at every controller step.)
+                params[name] = value if value.shape == shape else np.broadcast_to(value, shape)
+        return params
+
+    def unpack_torch(self, packed):
+        """Torch version of :meth:`unpack` (keeps gradients)."""
+        import torch  # torch only when training: the Drake side never needs it
+        slices = self.packed_slices()
+        shape = packed.shape[:-1] + (self.num_actions,)
+        return {name: packed[..., slices[name]] if name in slices
+                else torch.as_tensor(self.default(name), dtype=packed.dtype).expand(shape)
+                for name in self.parameter_names}
+
+    def pack(self, params: Mapping[str, np.ndarray]) -> np.ndarray:
+        """Inverse of :meth:`unpack` for the learned parameters."""
+        return np.concatenate([np.asarray(params[name], dtype=float).reshape(-1)
+                               for name in self.learned]) if self.learned else np.zeros(0)
+
+
 @dataclass
-class PidLawFamily(Checked):
+class PidLawFamily(PackedParameters, Checked):
     """Which PID parameters are learned per mode and the fixed values of the others.
 
     A typed config (see :mod:`sdn_drake.config`): it reads from and writes to YAML, and
@@ -156,9 +206,9 @@ class PidLawFamily(Checked):
         return self.num_joints
 
     @property
-    def num_learned(self) -> int:
-        """Length of one mode's packed parameter vector."""
-        return self.num_joints * len(self.learned)
+    def parameter_names(self) -> tuple[str, ...]:
+        """Every parameter of the law, learned or not."""
+        return PARAMETER_NAMES
 
     @property
     def has_integral(self) -> bool:
@@ -170,34 +220,6 @@ class PidLawFamily(Checked):
             return np.asarray(self.fixed[name], dtype=float)
         fill = math.log(0.1) if name == "log_noise" else 0.0
         return np.full(self.num_joints, fill)
-
-    def packed_slices(self) -> dict[str, slice]:
-        """Where each learned parameter lies in a packed vector."""
-        n = self.num_joints
-        return {name: slice(i * n, (i + 1) * n) for i, name in enumerate(self.learned)}
-
-    def unpack(self, packed) -> dict[str, np.ndarray]:
-        """Packed parameters (..., num_learned) -> a dict of all five parameters (..., n)."""
-        packed = np.asarray(packed, dtype=float)
-        if packed.shape[-1] != self.num_learned:
-            raise ValueError(f"expected {self.num_learned} packed law parameters, "
-                             f"got shape {packed.shape}")
-        slices = self.packed_slices()
-        shape = packed.shape[:-1] + (self.num_joints,)
-        params = {}
-        for name in PARAMETER_NAMES:
-            if name in slices:
-                params[name] = packed[..., slices[name]]
-            else:
-                value = self.default(name)
-                # (A single law needs no broadcast: this runs at every controller step.)
-                params[name] = value if value.shape == shape else np.broadcast_to(value, shape)
-        return params
-
-    def pack(self, params: Mapping[str, np.ndarray]) -> np.ndarray:
-        """Inverse of :meth:`unpack` for the learned names."""
-        return np.concatenate([np.asarray(params[name], dtype=float).reshape(-1)
-                               for name in self.learned]) if self.learned else np.zeros(0)
 
     # ------------------------------------------------------------------ numpy evaluation
     def action_mean(self, params: Mapping[str, np.ndarray], q, v, history_sum=None,
@@ -255,15 +277,6 @@ class PidLawFamily(Checked):
         return np.exp(np.asarray(log_noise, float))
 
     # ------------------------------------------------------------------ torch evaluation
-    def unpack_torch(self, packed):
-        """Torch version of :meth:`unpack` (keeps gradients)."""
-        import torch  # torch only when training: the Drake side never needs it
-        slices = self.packed_slices()
-        shape = packed.shape[:-1] + (self.num_joints,)
-        return {name: packed[..., slices[name]] if name in slices
-                else torch.as_tensor(self.default(name), dtype=packed.dtype).expand(shape)
-                for name in PARAMETER_NAMES}
-
     def action_mean_torch(self, params, q, v, history_sum=None, history_count=None):
         """Torch version of :meth:`action_mean` (same formula, differentiable)."""
         e = q - params["reference"]

@@ -50,7 +50,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sdn_drake.checks import Checked, at_least, positive, require
-from sdn_drake.laws import censored_normal_log_prob, wrap_angle
+from sdn_drake.laws import PackedParameters, censored_normal_log_prob, wrap_angle
 
 LAW_KIND = "linear"
 PFL_BIAS = "pfl_bias"
@@ -99,7 +99,7 @@ def _feature_unit(factors, joint_units) -> str:
 
 
 @dataclass
-class LinearLawFamily(Checked):
+class LinearLawFamily(PackedParameters, Checked):
     """A law family linear in its parameters over named features (see the module docstring).
 
     A typed config: it reads from and writes to YAML (``law: linear`` selects it in a family
@@ -227,8 +227,9 @@ class LinearLawFamily(Checked):
         return [t for t in self.terms if t not in self.fixed]
 
     @property
-    def num_learned(self) -> int:
-        return self.num_actions * len(self.learned)
+    def parameter_names(self) -> list[str]:
+        """Every term's name (:attr:`terms`): the parameters of the law."""
+        return self.terms
 
     @property
     def needs_plant(self) -> bool:
@@ -266,35 +267,6 @@ class LinearLawFamily(Checked):
             return np.asarray(self.fixed[name], dtype=float)
         fill = 1.0 if name == PFL_BIAS else math.log(0.1) if name == "log_noise" else 0.0
         return np.full(self.num_actions, fill)
-
-    def packed_slices(self) -> dict[str, slice]:
-        m = self.num_actions
-        return {name: slice(i * m, (i + 1) * m) for i, name in enumerate(self.learned)}
-
-    def unpack(self, packed) -> dict[str, np.ndarray]:
-        """Packed weights (..., num_learned) -> every term's weights (..., m)."""
-        packed = np.asarray(packed, dtype=float)
-        if packed.shape[-1] != self.num_learned:
-            raise ValueError(f"expected {self.num_learned} packed law parameters, "
-                             f"got shape {packed.shape}")
-        slices = self.packed_slices()
-        shape = packed.shape[:-1] + (self.num_actions,)
-        return {name: packed[..., slices[name]] if name in slices
-                else np.broadcast_to(self.default(name), shape) for name in self.terms}
-
-    def unpack_torch(self, packed):
-        """Torch version of :meth:`unpack` (keeps gradients)."""
-        import torch  # torch only when training: the Drake side never needs it
-        slices = self.packed_slices()
-        shape = packed.shape[:-1] + (self.num_actions,)
-        return {name: packed[..., slices[name]] if name in slices
-                else torch.as_tensor(self.default(name), dtype=packed.dtype).expand(shape)
-                for name in self.terms}
-
-    def pack(self, params) -> np.ndarray:
-        """Inverse of :meth:`unpack` for the learned terms."""
-        return np.concatenate([np.asarray(params[name], dtype=float).reshape(-1)
-                               for name in self.learned])
 
     def noise(self, log_noise) -> np.ndarray:
         """The observation noise sigma (actuation units) of a mode's ``log_noise``."""
