@@ -81,6 +81,10 @@ class _ImageEncoder:
         return _relu_layers(self.dense, x.reshape(len(x), -1)).astype(float)
 
 
+ENCODE_CHUNK = 65_536
+"""States encoded at a time by :class:`Policy` (a batch of more goes in pieces)."""
+
+
 class Policy:
     """A checkpoint evaluated with numpy.
 
@@ -172,6 +176,11 @@ class Policy:
             batched = np.ndim(observation) == 4
             return (out if batched else out[0]), batched
         state = observation if checked else self.check_state(observation)
+        if state.ndim == 2 and len(state) > ENCODE_CHUNK:
+            # A long log in pieces: the hidden layers of all its rows at once would take
+            # gigabytes; each row's output is the same either way.
+            return np.concatenate([self._encoder(state[i:i + ENCODE_CHUNK])
+                                   for i in range(0, len(state), ENCODE_CHUNK)]), True
         return self._encoder(state), state.ndim > 1
 
     # ------------------------------------------------------------------ the switch

@@ -343,3 +343,22 @@ def drop_unused_modes(model: SwitchingDensityNetwork, data: TrainingData, min_us
             new_state[name] = value.clone()
     pruned.load_state_dict(new_state)
     return pruned.eval(), kept
+
+
+def fit_final(demos: Demonstrations, family, encoder, config: SdnConfig, seed: int,
+              min_usage: float, path: str) -> dict:
+    """One final fit of ``identify`` on all demonstrations: trained, its unused modes dropped
+    (:func:`drop_unused_modes`), saved to ``path``; its seed, marginal NLL (nats/sample),
+    modes kept, start and seconds. A worker job: this module imports neither Drake's analysis
+    nor matplotlib, so a worker process stays small."""
+    from sdn_drake.config import config_to_dict
+    from sdn_drake.models.io import save_model
+    t0 = time.perf_counter()
+    model, history = train_sdn(demos, family, encoder, config, seed)
+    data = TrainingData(demos, family, encoder)
+    model, kept = drop_unused_modes(model, data, min_usage)
+    nll = mean_negative_log_likelihood(model, data)
+    save_model(model, path, {"seed": seed, "config": config_to_dict(config),
+                             "seconds": history["seconds"], "modes_kept": kept})
+    return {"seed": seed, "nll": nll, "kept": kept, "start": history["start"],
+            "seconds": time.perf_counter() - t0}

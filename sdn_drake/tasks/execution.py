@@ -145,7 +145,7 @@ def _new_pool(execution: ExecutionConfig) -> ProcessPoolExecutor:
 
 def _end(pool: ProcessPoolExecutor):
     """Ends a pool at once: its processes terminated, its queued jobs cancelled."""
-    for process in list(getattr(pool, "_processes", {}).values()):
+    for process in list((getattr(pool, "_processes", None) or {}).values()):
         process.terminate()
     pool.shutdown(wait=False, cancel_futures=True)
 

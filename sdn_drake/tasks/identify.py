@@ -33,11 +33,9 @@ from sdn_drake.evaluation import best_mode_matching
 from sdn_drake.laws import PARAMETER_NAMES, PidLawFamily
 from sdn_drake.linear_laws import LinearLawFamily, term_units
 from sdn_drake.models.initialisation import STRATEGY_TEXT, applicable_strategy
-from sdn_drake.models.io import save_model
 from sdn_drake.models.selection import (MODES_FIELD, ModeSelection, ModeSelectionConfig,
-                                        checked_mode_count, drop_unused_modes, select_num_modes)
-from sdn_drake.models.training import (SdnConfig, TrainingData, mean_negative_log_likelihood,
-                                       train_sdn)
+                                        checked_mode_count, fit_final, select_num_modes)
+from sdn_drake.models.training import SdnConfig
 from sdn_drake.policy import Policy
 from sdn_drake.tasks import figures, reports
 from sdn_drake.tasks.common import provenance
@@ -167,21 +165,6 @@ class IdentifyResult:
         return data
 
 
-# --------------------------------------------------------------------------- worker jobs
-def _fit_job(demos: Demonstrations, family: PidLawFamily, encoder, config: SdnConfig,
-             seed: int, min_usage: float, path: str) -> dict:
-    """One final fit on all demonstrations: trained, unused modes dropped, saved."""
-    t0 = time.perf_counter()
-    model, history = train_sdn(demos, family, encoder, config, seed)
-    data = TrainingData(demos, family, encoder)
-    model, kept = drop_unused_modes(model, data, min_usage)
-    nll = mean_negative_log_likelihood(model, data)
-    save_model(model, path, {"seed": seed, "config": config_to_dict(config),
-                             "seconds": history["seconds"], "modes_kept": kept})
-    return {"seed": seed, "nll": nll, "kept": kept, "start": history["start"],
-            "seconds": time.perf_counter() - t0}
-
-
 # --------------------------------------------------------------------------- stages
 def _jobs_mapper(execution: ExecutionConfig, label: str | None):
     """``map_jobs(function, jobs)``: as ``execution`` says, or in this process for one local
@@ -221,7 +204,7 @@ def fit_stage(demos, family, encoder, config: IdentifyConfig, num_modes: int,
              str(checkpoints / f"sdn_seed{config.seed + r}.npz"))
             for r in range(config.restarts)]
     rows = []
-    for fit in _jobs_mapper(config.execution, "fits" if progress else None)(_fit_job, jobs):
+    for fit in _jobs_mapper(config.execution, "fits" if progress else None)(fit_final, jobs):
         agreement = None
         if demos.teacher_mode is not None:
             policy = Policy(checkpoints / f"sdn_seed{fit['seed']}.npz")
