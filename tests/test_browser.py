@@ -118,3 +118,28 @@ def test_a_missing_browser_is_a_clear_error(monkeypatch):
     with pytest.raises(BrowserUnavailable, match="/nonexistent/chromium not found: install "
                        "Debian's chromium"):
         browser.start_chromium()
+
+
+def test_a_plant_replay_draws_both_copies_and_the_active_mode(driver, tmp_path):
+    """write_plant_replay of Drake's acrobot model, two episodes side by side: the canvas
+    shows the links, the scene moves between two times, and the sphere over the first copy
+    takes the colour of the mode active at each time."""
+    from sdn_drake.diagrams import Rollout
+    from sdn_drake.viz import write_plant_replay
+    times = np.arange(60) * 0.05
+    swing = np.stack([np.sin(times), 2 * np.cos(times), np.zeros(60), np.zeros(60)], 1)
+    modes = (times > 1.5).astype(int)
+    colours = ["#1b9e77", "#d95f02"]
+    path = write_plant_replay(tmp_path / "acrobot.html",
+                              "package://drake/examples/acrobot/Acrobot.urdf",
+                              [Rollout(times, swing, np.zeros(60), modes),
+                               Rollout(times, -swing, np.zeros(60), 1 - modes)],
+                              ["first", "second"], ["swing-up", "balance"], colours)
+    seen = check_replay(driver, path, tmp_path, (0.1, 0.9))
+    assert seen.console_errors == []
+    assert min(seen.pixel_std) > 10 and seen.changed_fraction > 0.002, seen
+    first, second = (np.asarray(Image.open(p).convert("RGB")) for p in seen.screenshots)
+    left = slice(0, first.shape[1] // 2)
+    assert colour_pixels(first[:, left], colours[0]) > colour_pixels(second[:, left], colours[0])
+    assert colour_pixels(second[:, left], colours[1]) > colour_pixels(first[:, left], colours[1])
+    assert "first, second (in that order" in seen.readout

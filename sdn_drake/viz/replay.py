@@ -225,6 +225,19 @@ def _draw_pendulums(meshcat: Meshcat, episodes: list[Rollout], colours: list[Rgb
     meshcat.PublishRecording()
 
 
+def _episodes_and_labels(episodes, labels, mode_names, mode_colours):
+    """(episodes, labels) as lists, checked: at least one episode, one label each, and a mode
+    legend of one name and one colour per mode."""
+    episodes, labels = list(episodes), [str(label) for label in labels]
+    if not episodes:
+        raise ValueError("episodes is empty: nothing to replay")
+    if len(labels) != len(episodes):
+        raise ValueError(f"need one label per episode: {len(labels)} labels, "
+                         f"{len(episodes)} episodes")
+    check_mode_legend(mode_names, mode_colours)
+    return episodes, labels
+
+
 def write_pendulum_replay(path, episodes: Sequence[Rollout], labels: Sequence[str],
                           mode_names: Sequence[str], mode_colours: Sequence,
                           torque_limit: float = GYM_PENDULUM.torque_limit,
@@ -253,14 +266,7 @@ def write_pendulum_replay(path, episodes: Sequence[Rollout], labels: Sequence[st
     finest sampling rate among them.
     """
     path = check_path(path, ".html", "replay")
-    episodes = list(episodes)
-    labels = [str(label) for label in labels]
-    if not episodes:
-        raise ValueError("episodes is empty: nothing to replay")
-    if len(labels) != len(episodes):
-        raise ValueError(f"need one label per episode: {len(labels)} labels, "
-                         f"{len(episodes)} episodes")
-    check_mode_legend(mode_names, mode_colours)
+    episodes, labels = _episodes_and_labels(episodes, labels, mode_names, mode_colours)
     if not torque_limit > 0 or not rod_length > 0:
         raise ValueError(f"torque_limit (N·m) and rod_length (m) must be > 0, got "
                          f"{torque_limit}, {rod_length}")
@@ -459,13 +465,7 @@ def write_plant_replay(path, model, episodes: Sequence[Rollout], labels: Sequenc
     Returns the path written.
     """
     path = check_path(path, ".html", "replay")
-    episodes, labels = list(episodes), [str(label) for label in labels]
-    if not episodes:
-        raise ValueError("episodes is empty: nothing to replay")
-    if len(labels) != len(episodes):
-        raise ValueError(f"need one label per episode: {len(labels)} labels, "
-                         f"{len(episodes)} episodes")
-    check_mode_legend(mode_names, mode_colours)
+    episodes, labels = _episodes_and_labels(episodes, labels, mode_names, mode_colours)
     spacing = np.asarray(spacing, dtype=float)
     if spacing.shape != (3,) or not np.all(np.isfinite(spacing)):
         raise ValueError(f"spacing must be 3 finite numbers (m), got {spacing.tolist()}")
