@@ -161,6 +161,9 @@ def read_checkpoint(path) -> tuple[ModelDescription, dict, dict[str, np.ndarray]
         config = json.loads(str(data["config"]))
     except (KeyError, json.JSONDecodeError) as err:
         raise CheckpointError(f"{path}: config is missing or not JSON ({err})") from err
+    except RecursionError as err:
+        raise CheckpointError(f"{path}: config is nested too deeply to be a checkpoint's "
+                              "config") from err
     description = ModelDescription.from_dict(config, str(path))
     arrays = {k[len("array/"):]: v for k, v in data.items() if k.startswith("array/")}
     expected = description.array_shapes()

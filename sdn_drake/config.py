@@ -58,8 +58,9 @@ _LOAD_ERRORS = (RuntimeError, ValueError, TypeError, KeyError, AttributeError, A
 
 
 def _scalar_for_list(schema, data, prefix: str = "") -> str | None:
-    """The dotted name of a ``list`` field of ``schema`` that ``data`` gives as one string
-    (``learned: kp``), which Drake's typed YAML would read as a list of its characters."""
+    """The dotted name of a ``list`` field of ``schema`` (or a list entry of a ``dict`` field)
+    that ``data`` gives as one string (``learned: kp``, ``fixed: {kp: abc}``), which Drake's
+    typed YAML would read as a list of its characters."""
     if not isinstance(data, dict):
         return None
     hints = typing.get_type_hints(schema)
@@ -67,11 +68,27 @@ def _scalar_for_list(schema, data, prefix: str = "") -> str | None:
         hint = hints.get(name)
         if typing.get_origin(hint) is list and isinstance(value, str):
             return prefix + name
+        if typing.get_origin(hint) is dict and isinstance(value, dict) \
+                and typing.get_origin(typing.get_args(hint)[1]) is list:
+            for key, entry in value.items():
+                if isinstance(entry, str):
+                    return f"{prefix}{name}.{key}"
         if dataclasses.is_dataclass(hint):
             inner = _scalar_for_list(hint, value, f"{prefix}{name}.")
             if inner:
                 return inner
     return None
+
+
+def _in_mapping_field(schema, dotted: str) -> bool:
+    """Whether ``dotted`` names an entry of a ``dict`` field (``fixed.kp``), not a field."""
+    names = dotted.split(".")
+    for name in names[:-1]:
+        hint = typing.get_type_hints(schema).get(name)
+        if typing.get_origin(hint) is dict:
+            return True
+        schema = hint
+    return False
 
 
 def _failing_field(schema, data, prefix: str = "") -> str | None:
@@ -89,6 +106,26 @@ def _failing_field(schema, data, prefix: str = "") -> str | None:
     return None
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """A YAML loader that refuses a key given twice in one mapping (YAML's rule; PyYAML and
+    Drake would keep the last one silently)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"the key {key!r} is given twice", key_node.start_mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep)
+
+
+def _check_unique_keys(text: str):
+    """yaml.YAMLError (with the line) where a mapping in ``text`` gives a key twice."""
+    yaml.load(text, Loader=_UniqueKeyLoader)
+
+
 def config_from_yaml(schema: type[T], text: str, source: str) -> T:
     """``schema`` filled from YAML text, then validated; ConfigError naming ``source`` and the
     field."""
@@ -96,6 +133,7 @@ def config_from_yaml(schema: type[T], text: str, source: str) -> T:
         raise ConfigError(f"{source}: the config file is empty (give name: value lines, as "
                           f"--print-config writes, or leave the option out for the defaults)")
     try:
+        _check_unique_keys(text)
         data = yaml_load(data=text)
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
@@ -109,8 +147,9 @@ def config_from_yaml(schema: type[T], text: str, source: str) -> T:
     scalar = _scalar_for_list(schema, data)
     if scalar:
         text = _data_at(data, scalar)
-        raise ConfigError(f"{source}: field {scalar!r} must be a list (for example [{text}]), "
-                          f"got the string {text!r}")
+        example = "" if _in_mapping_field(schema, scalar) else f" (for example [{text}])"
+        raise ConfigError(f"{source}: field {scalar!r} must be a list{example}, got the string "
+                          f"{text!r}")
     try:
         config = yaml_load_typed(schema=schema, data=text)
     except _LOAD_ERRORS as err:

@@ -18,6 +18,7 @@ import csv
 import json
 import math
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -198,7 +199,7 @@ class Demonstrations:
         index = np.arange(len(episode))
         first = np.maximum.accumulate(np.where(starts, index, 0)) if len(episode) else index
         return cls(states, actions, (index - first) * float(period), episode, teacher_mode,
-                   images, dict(metadata or {}))
+                   images, _metadata(metadata))
 
     def select(self, rows) -> "Demonstrations":
         """The demonstrations of ``rows`` (a slice or index array), metadata shared."""
@@ -237,7 +238,7 @@ class Demonstrations:
         return cls(*(np.concatenate([getattr(p, name) for p in parts])
                      for name in ("states", "actions", "time")), np.concatenate(episodes),
                    join("teacher_mode"), join("images"),
-                   dict(parts[0].metadata if metadata is None else metadata),
+                   _metadata(parts[0].metadata if metadata is None else metadata),
                    {name: np.concatenate([p.extras[name] for p in parts]) for name in names})
 
     def save(self, path):
@@ -279,10 +280,23 @@ class Demonstrations:
 
 
 # --------------------------------------------------------------------------- readers
+def _metadata(metadata) -> dict:
+    """A copy of ``metadata`` (None: empty); DemonstrationError unless it is a mapping."""
+    if metadata is None:
+        return {}
+    if not isinstance(metadata, Mapping):
+        raise DemonstrationError(f"metadata must be a dict of names to values, got "
+                                 f"{type(metadata).__name__} {metadata!r}")
+    return dict(metadata)
+
+
 def read_demonstrations(path, period: float | None = None) -> "Demonstrations":
     """Demonstrations from a file: ``.npz`` (written by :meth:`Demonstrations.save`) or
     ``.csv`` (see :func:`read_csv`; ``period`` in s when it has no time column)."""
     path = Path(path)
+    if path.is_dir():
+        raise DemonstrationError(f"{path}: is a folder, not a demonstrations file (.npz or "
+                                 ".csv)")
     if path.suffix.lower() == ".npz":
         demos = Demonstrations.load(path)
         _check_episodes(demos.episode, np.arange(len(demos)), str(path), "row")
@@ -530,6 +544,13 @@ def from_drake_logs(state_log, action_log, period: float, mode_log=None, start_t
     modes = None
     if mode_log is not None:
         t_mode, mode_values = _log_arrays(mode_log, "mode_log")
-        modes = np.round(held(t_mode, mode_values, "mode_log")[:, 0]).astype(np.int64)
+        modes = held(t_mode, mode_values, "mode_log")[:, 0]
+        bad = (modes != np.round(modes)) | (np.abs(modes) > 2 ** 62)
+        if bad.any():
+            k = _first_bad_row(bad)
+            raise DemonstrationError(f"mode_log: {modes[k]} at t = {grid[k]:.6g} s is not a "
+                                     "whole number (of at most 2^62): log the mode index")
+        modes = modes.astype(np.int64)
     return Demonstrations(x, u, grid - t0, np.full(count, int(episode)), modes,
-                          metadata=dict(metadata or {}, period=period, format="drake-logs"))
+                          metadata=dict(_metadata(metadata), period=period,
+                                        format="drake-logs"))

@@ -8,6 +8,7 @@ as it was and nothing half-written.
 
 import contextlib
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -176,6 +177,31 @@ def atomic_output_dir(out, inputs: Iterable = (), force: bool = False):
             shutil.rmtree(old, ignore_errors=True)
 
 
+def _check_member(path: Path, archive: zipfile.ZipFile, info: zipfile.ZipInfo,
+                  error: type[Exception], what: str):
+    """``error`` unless the member is an ``.npy`` array whose header's shape and type fit the
+    bytes the member holds (a header may claim any size; nothing is allocated before this)."""
+    if not info.filename.endswith(".npy"):
+        raise error(f"{path}: member {info.filename!r} is not an array (.npy); a {what} holds "
+                    "only arrays")
+    with archive.open(info) as member:
+        try:
+            version = np.lib.format.read_magic(member)
+            read_header = {(1, 0): np.lib.format.read_array_header_1_0,
+                           (2, 0): np.lib.format.read_array_header_2_0}.get(version)
+            if read_header is None:
+                raise ValueError(f".npy format version {version} is not read")
+            shape, _, dtype = read_header(member)
+        except (ValueError, OSError, EOFError, SyntaxError) as err:
+            raise error(f"{path}: member {info.filename!r} is not a valid .npy array "
+                        f"({err})") from err
+    claimed = math.prod(shape) * dtype.itemsize
+    if claimed > info.file_size:
+        raise error(f"{path}: member {info.filename!r} claims an array of shape {shape} "
+                    f"({claimed / 2 ** 20:.0f} MiB) but holds {info.file_size} bytes: corrupt "
+                    f"{what} file")
+
+
 def read_npz(path, error: type[Exception], what: str, max_bytes: int = 2 ** 31) -> dict:
     """All arrays of an ``.npz`` file, read without pickling and with a bound on their size.
 
@@ -186,13 +212,16 @@ def read_npz(path, error: type[Exception], what: str, max_bytes: int = 2 ** 31) 
     path = Path(path)
     if not path.is_file():
         raise error(f"{path}: " + (f"is a folder, not a {what} file" if path.is_dir() else
-                                   f"no such {what} file"))
+                                   f"is not a regular file (a pipe or device?), not a {what} "
+                                   "file" if path.exists() else f"no such {what} file"))
     try:
         with zipfile.ZipFile(path) as archive:
             total = sum(info.file_size for info in archive.infolist())
             if total > max_bytes:
                 raise error(f"{path}: its arrays would expand to {total / 2 ** 20:.0f} MiB, more "
                             f"than the {max_bytes / 2 ** 20:.0f} MiB a {what} may hold")
+            for info in archive.infolist():
+                _check_member(path, archive, info, error, what)
         with np.load(path, allow_pickle=False) as f:
             return {name: f[name] for name in f.files}
     except error:

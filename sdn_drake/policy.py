@@ -8,6 +8,8 @@ encoder, or an RGB camera image (H, W, 3 or 4) uint8 for an image encoder; the P
 reads the state.
 """
 
+import os
+
 import numpy as np
 
 from sdn_drake.checkpoint import CheckpointError, ModelDescription, read_checkpoint
@@ -95,6 +97,9 @@ class Policy:
     """
 
     def __init__(self, path):
+        if not isinstance(path, (str, os.PathLike)):
+            raise CheckpointError(f"a checkpoint is a path to an .npz file (str or "
+                                  f"os.PathLike), got {type(path).__name__} {path!r}")
         self.description, self.config, arrays = read_checkpoint(path)
         self.path = str(path)
         self.model = self.description.model
@@ -160,6 +165,9 @@ class Policy:
         image = np.asarray(image)
         size = self.image_size
         batch = image[None] if image.ndim == 3 else image
+        if batch.ndim == 4 and len(batch) == 0:
+            raise ValueError(f"the batch of images is empty (shape {image.shape}): give at "
+                             f"least one ({size}, {size}, 3 or 4) uint8 image")
         if image.dtype != np.uint8 or batch.ndim != 4 or batch.shape[1:3] != (size, size) \
                 or batch.shape[3] not in (3, 4):
             hint = ("; this checkpoint's switch reads a camera image, not a state"

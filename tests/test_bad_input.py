@@ -241,6 +241,7 @@ def test_a_bad_config_file_is_one_line_naming_the_field(tmp_path):
     ("", ["the config file is empty"]),
     ("- 1\n", ["expected a mapping of PendulumPipelineConfig fields", "got a list"]),
     ("sdn: {temperature: {start: x}}\n", ["field 'sdn.temperature.start'"]),
+    ("seed: 1\nseed: 2\n", ["not valid YAML at line 2", "the key 'seed' is given twice"]),
 ])
 def test_malformed_config_files_are_config_errors_naming_the_file(tmp_path, text, fragments):
     from sdn_drake.config import ConfigError, load_config
@@ -376,3 +377,91 @@ def test_review_found_inputs_are_named_or_read(tmp_path, checkpoint):
     assert policy.action(np.zeros((2, 4)), images).shape == (2, 2)
     with pytest.raises(ValueError, match=r"state has shape \(3, 4\) for a batch of 2 images"):
         policy.action(np.zeros((3, 4)), images)
+
+
+def _rewrite_member(source, target, name, data):
+    """A copy of the npz ``source`` at ``target`` with member ``name`` replaced by ``data``
+    (bytes), or added when ``source`` has no such member."""
+    with zipfile.ZipFile(source) as src, zipfile.ZipFile(target, "w") as dst:
+        for item in src.infolist():
+            dst.writestr(item.filename, data if item.filename == name else src.read(item))
+        if name not in src.namelist():
+            dst.writestr(name, data)
+    return target
+
+
+def test_checkpoints_whose_members_lie_are_named_not_allocated(checkpoint, tmp_path):
+    """A member whose .npy header claims 10^11 elements (745 GiB), a member that is not an
+    .npy array, a config nested 100,000 deep, a FIFO named x.npz, and no path at all: each a
+    CheckpointError naming the file (or what was given), nothing allocated."""
+    header = "{'descr': '<f8', 'fortran_order': False, 'shape': (100000000000,), }"
+    header = header.ljust(117) + "\n"
+    huge = b"\x93NUMPY\x01\x00" + len(header).to_bytes(2, "little") + header.encode()
+    cases = [(_rewrite_member(checkpoint, tmp_path / "huge.npz", "format.npy", huge),
+              "claims an array of shape (100000000000,)"),
+             (_rewrite_member(checkpoint, tmp_path / "raw.npz", "notes", b"raw bytes"),
+              "member 'notes' is not an array (.npy)")]
+    arrays = dict(np.load(checkpoint))
+    arrays["config"] = np.array("[" * 100_000 + "]" * 100_000)
+    np.savez(tmp_path / "deep.npz", **arrays)
+    cases.append((tmp_path / "deep.npz", "config is nested too deeply"))
+    os.mkfifo(tmp_path / "fifo.npz")
+    cases.append((tmp_path / "fifo.npz", "is not a regular file"))
+    for path, message in cases:
+        with pytest.raises(CheckpointError) as err:
+            sdn_drake.load(path)
+        assert str(path) in str(err.value) and message in str(err.value), str(err.value)
+    with pytest.raises(CheckpointError, match="a checkpoint is a path to an .npz file .* None"):
+        sdn_drake.load(None)
+
+
+def test_review_campaign_inputs_get_one_clear_error(tmp_path):
+    """The rest of the campaign's list: a metadata list, mode logs of 1e30 and 2.6, a folder as
+    demonstrations, a family's fixed value given as text, an empty image batch."""
+    from sdn_drake.config import ConfigError, config_from_yaml
+    from sdn_drake.demonstrations import from_drake_logs, read_demonstrations
+    from sdn_drake.laws import PidLawFamily
+
+    class Log:
+        def __init__(self, values):
+            self._values = np.asarray(values, dtype=float)
+
+        def sample_times(self):
+            return np.arange(self._values.shape[1]) * 0.05
+
+        def data(self):
+            return self._values
+
+    states, actions = Log(np.zeros((2, 10))), Log(np.zeros((1, 10)))
+    with pytest.raises(DemonstrationError, match=r"metadata must be a dict .* got list \[1, 2\]"):
+        from_drake_logs(states, actions, 0.05, metadata=[1, 2])
+    for value in (1e30, 2.6):
+        with pytest.raises(DemonstrationError, match=re.escape(
+                f"mode_log: {value:g} at t = 0 s is not a whole number")):
+            from_drake_logs(states, actions, 0.05, mode_log=Log(np.full((1, 10), value)))
+    (tmp_path / "logs.npz").mkdir()
+    with pytest.raises(DemonstrationError, match="logs.npz: is a folder, not a demonstrations"):
+        read_demonstrations(tmp_path / "logs.npz")
+    with pytest.raises(ConfigError, match="field 'fixed.kp' must be a list, got the string 'abc'"):
+        config_from_yaml(PidLawFamily, "learned: [kd]\nfixed: {kp: abc}\n", "family.yaml")
+
+
+def test_an_empty_image_batch_is_named(tmp_path):
+    from sdn_drake.features import ImageEncoderSpec
+    from sdn_drake.laws import PidLawFamily
+    family = PidLawFamily(num_joints=1)
+    encoder = ImageEncoderSpec()
+    model = SwitchingDensityNetwork(encoder, family, 2)
+    save_model(model, tmp_path / "image.npz")
+    policy = sdn_drake.load(tmp_path / "image.npz")
+    size = policy.image_size
+    with pytest.raises(ValueError, match=r"the batch of images is empty \(shape \(0, "):
+        policy.mode(np.zeros((0, size, size, 3), np.uint8))
+
+
+def test_a_report_shows_html_in_its_markdown_as_text(tmp_path):
+    from sdn_drake.viz import write_html_report
+    (tmp_path / "report.md").write_text("# run\n\nfile <script>alert(1)</script> <b>x</b>\n")
+    page = write_html_report(tmp_path).read_text()
+    assert "<script>" not in page and "&lt;script&gt;alert(1)&lt;/script&gt;" in page
+    assert "&lt;b&gt;x&lt;/b&gt;" in page

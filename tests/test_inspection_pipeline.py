@@ -1,4 +1,5 @@
 import json
+import math
 import shutil
 
 import pytest
@@ -66,9 +67,20 @@ def test_sweep_resume_redoes_corrupt_runs_and_refuses_other_settings(quick_inspe
     run_inspection_sweep(tmp_path, epochs=1, **options)
     runs = sorted((tmp_path / "runs").glob("*.json"))
     runs[1].write_text('{"setting": ')                       # a run file cut short
+    finished = json.loads(runs[0].read_text())
+    runs[0].write_text(json.dumps(finished | {"rmse_deg": float("nan")}))   # NaN (JSON5)
     run_inspection_sweep(tmp_path, epochs=1, **options)
-    assert str(runs[1]) in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert str(runs[1]) in printed and str(runs[0]) in printed
     assert json.loads(runs[1].read_text())["epochs"] == 1
+    assert math.isfinite(json.loads(runs[0].read_text())["rmse_deg"])
+    bare = Demonstrations.load(data)                          # a dataset without its goals
+    bare.metadata.pop("goals")
+    bare.save(tmp_path / "bare.npz")
+    with pytest.raises(SweepError, match="bare.npz: not an inspection dataset .*lacks goals"):
+        run_inspection_sweep(tmp_path / "other", epochs=1,
+                             **(options | {"data_path": tmp_path / "bare.npz"}))
+    assert not (tmp_path / "other").exists()
     with pytest.raises(SweepError, match="other settings"):
         run_inspection_sweep(tmp_path, epochs=2, **options)
     with pytest.raises(SweepError, match="inits must be some of"):

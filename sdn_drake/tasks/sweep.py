@@ -81,16 +81,28 @@ def _run_job(data_path: str, out_path: str, setting: dict, seed: int, epochs: in
     return out_path
 
 
+def _run_result(path: Path) -> dict | None:
+    """The run in ``path``, or None where it is unreadable, incomplete, or holds an error
+    that is not a finite number (a corrupt run)."""
+    try:
+        result = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+    if not isinstance(result, dict) or not all(k in result for k in RUN_FIELDS):
+        return None
+    try:
+        errors = np.asarray([result["rmse_deg"], *result["rmse_deg_per_frame"]], dtype=float)
+    except (TypeError, ValueError):
+        return None
+    return result if np.all(np.isfinite(errors)) else None
+
+
 def _finished(path: Path, epochs: int) -> bool:
     """Whether ``path`` holds a complete run; a corrupt one is named (and will be redone)."""
     if not path.is_file():
         return False
-    try:
-        result = json.loads(path.read_text())
-        complete = isinstance(result, dict) and all(k in result for k in RUN_FIELDS)
-    except (OSError, json.JSONDecodeError):
-        complete = False
-    if not complete:
+    result = _run_result(path)
+    if result is None:
         print(f"sweep: {path} is corrupt or incomplete; redoing that run")
         return False
     if result["epochs"] != epochs:
@@ -114,6 +126,8 @@ def run_inspection_sweep(out, repeats: int = 10, execution: ExecutionConfig | No
         raise SweepError(f"inits must be some of {list(INITS)}, got {list(inits)}")
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < SEED_LIMIT:
         raise SweepError(f"seed must be a whole number in [0, 2^31), got {seed!r}")
+    if data_path is not None:
+        _check_dataset(Path(data_path))               # before the folder is touched
     out = Path(out)
     manifest = out / "sweep_settings.json"
     found = _sweep_settings(manifest) if manifest.is_file() else None   # a sweep to resume
@@ -145,6 +159,19 @@ def run_inspection_sweep(out, repeats: int = 10, execution: ExecutionConfig | No
                       f"sweep ({len(todo)} runs left)" if progress else None, unit="run"):
         pass
     return summarise_sweep(out)
+
+
+def _check_dataset(path: Path):
+    """SweepError unless ``path`` is an inspection dataset: camera images, the demonstrator's
+    goals in its metadata, and the law family (what every run reads)."""
+    demos = Demonstrations.load(path)
+    missing = [name for name in ("goals", "family") if name not in demos.metadata]
+    if demos.images is None or missing or demos.teacher_mode is None:
+        what = missing + (["images"] if demos.images is None else []) + \
+            (["teacher_mode"] if demos.teacher_mode is None else [])
+        raise SweepError(f"{path}: not an inspection dataset (it lacks {', '.join(what)}); "
+                         "record one with `sdn-drake sweep` (no dataset given) or "
+                         "`record_tour`")
 
 
 def _sweep_settings(manifest: Path) -> dict:
@@ -183,9 +210,9 @@ def summarise_sweep(out) -> dict:
     out = Path(out)
     groups: dict[str, list[dict]] = {}
     for path in sorted((out / "runs").glob("*.json")):
-        try:
-            result = json.loads(path.read_text())
-        except json.JSONDecodeError:
+        result = _run_result(path)
+        if result is None:
+            print(f"sweep: {path} is corrupt or incomplete; left out of the summary")
             continue
         groups.setdefault(path.stem.rsplit("_r", 1)[0], []).append(result)
     axis_order = list(INITS)

@@ -53,9 +53,13 @@ def _figure_html(src: str, caption: str) -> str:
 
 def markdown_to_html(markdown_text: str, title: str, extra_body: str = "") -> str:
     """A complete HTML page (inline stylesheet) from markdown; ``extra_body`` (HTML) is
-    appended after the converted text."""
-    body = markdown.markdown(markdown_text, extensions=["tables", "fenced_code", "sane_lists"],
-                             output_format="html")
+    appended after the converted text. HTML written in the markdown is shown as text, never
+    passed into the page (a report quotes file names and values it was given)."""
+    converter = markdown.Markdown(extensions=["tables", "fenced_code", "sane_lists"],
+                                  output_format="html")
+    converter.preprocessors.deregister("html_block")
+    converter.inlinePatterns.deregister("html")
+    body = converter.convert(markdown_text)
     return ("<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
             "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\n"
             f"<title>{html.escape(title)}</title>\n<style>{STYLESHEET}</style>\n</head>\n"
