@@ -1,13 +1,22 @@
 # Every target sets up .venv itself, so a fresh clone needs only `make demo` or `make test`.
+# `make demo` (and the other runs) install the package alone; `make test` adds what the tests
+# need: the test and Ray extras and, as root, Debian's chromium for the browser test.
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+TEST_STAMP := $(VENV)/.installed-test
 OUT ?= out/pendulum
 
-.PHONY: demo test bench bench-ray inspection suitcase sweep notebooks install clean
+.PHONY: demo test bench bench-ray inspection suitcase sweep notebooks install install-test clean
 
 $(STAMP): pyproject.toml constraints.txt
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -c constraints.txt -e .
+	touch $(STAMP)
+
+$(TEST_STAMP): $(STAMP)
 	@# The browser test (tests/test_browser.py) needs Debian's chromium + chromedriver; nothing
 	@# downloads a browser at run time. Installed here when missing and root, else a warning.
 	@if ! { command -v chromium && command -v chromedriver; } >/dev/null 2>&1; then \
@@ -19,18 +28,18 @@ $(STAMP): pyproject.toml constraints.txt
 	      "chromium-driver (tests/test_browser.py fails without them)" >&2; \
 	  fi; \
 	fi
-	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
 	@# The ray extra too: tests/test_ray.py runs a local Ray cluster (about a minute).
 	$(PY) -m pip install --quiet -c constraints.txt -e ".[test,ray]"
-	touch $(STAMP)
+	touch $(TEST_STAMP)
 
 install: $(STAMP)
+
+install-test: $(TEST_STAMP)
 
 demo: $(STAMP)
 	$(VENV)/bin/sdn-drake pendulum --out $(OUT)
 
-test: $(STAMP)
+test: $(TEST_STAMP)
 	$(PY) -m pytest -q
 
 inspection: $(STAMP)
@@ -45,10 +54,10 @@ sweep: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/bench_pendulum.py
 
-bench-ray: $(STAMP)
+bench-ray: $(TEST_STAMP)
 	$(PY) benchmarks/bench_ray.py
 
-notebooks: $(STAMP)
+notebooks: $(TEST_STAMP)
 	$(PY) examples/execute.py
 
 clean:
