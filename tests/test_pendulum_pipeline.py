@@ -72,7 +72,9 @@ def test_failed_run_leaves_previous_output_untouched(quick_pendulum_run, tmp_pat
     def explode(*args, **kwargs):
         raise RuntimeError("simulated failure")
 
-    monkeypatch.setattr(task, "figures_stage", explode)
+    # (Fails once the recording is in the new folder: the partial output is removed and the
+    # previous one stays, however late the failure; failing later only takes longer.)
+    monkeypatch.setattr(task, "train_stage", explode)
     with pytest.raises(RuntimeError, match="simulated"):
         run_pendulum_pipeline(out, PendulumPipelineConfig.quick(
             execution=ExecutionConfig(workers=1), num_seeds=1), progress=False)
