@@ -19,7 +19,7 @@ from sdn_drake.diagrams.inspection import DEFAULT_INSPECTION
 from sdn_drake.tasks.execution import ExecutionConfig
 from sdn_drake.tasks.inspection import record_tour
 from sdn_drake.tasks.sweep import run_inspection_sweep
-from sdn_drake.testing_cluster import LocalRayCluster
+from sdn_drake.testing.cluster import LocalRayCluster
 
 
 def sweep_runs(out: Path, execution: ExecutionConfig, args, data: Path) -> tuple[float, dict]:

@@ -1,18 +1,22 @@
-"""Identification of the test systems (sdn_drake.testing_systems) with identify's defaults.
+"""Identification of the test systems (sdn_drake.testing.systems) with identify's defaults.
 
 For each system: 10,000 demonstration pairs recorded in Drake (seed 0); ``identify`` with
-``modes="auto"`` and identify's default settings (``IdentifyConfig()``), ``--restarts`` final
-fits (default 10), the one of lowest marginal NLL kept, and the plant model given (so the
-modes are analysed on it). Measured against the truth (evaluation only): the chosen K, mode
-agreement of the chosen restart and of every restart, the largest gain error (relative) and
-reference error (deg), the restarts whose laws all meet the accuracy the table states, and in
-closed loop:
+``modes="auto"`` and identify's default settings (``IdentifyConfig()``: 5 final restarts, the
+one of lowest marginal NLL kept), timed, with the plant model given (so the modes are analysed
+on it); then ``--restarts`` - 5 more final fits at the chosen K (seeds 5, 6, ...), so that the
+accuracy is counted over ``--restarts`` (default 10) restarts. Measured against the truth
+(evaluation only): the chosen K, mode agreement of the chosen restart and of every restart,
+the largest gain error (relative) and reference error (deg), the restarts whose laws all meet
+the accuracy the table states, and in closed loop:
 
 - PID systems: the position error (RMS, deg) of the identified SdnController against the
   noise-free demonstrator from the same 10 new initial states;
 - underactuated systems (acrobot, cart-pole): swing-up and balance (within 0.05 rad of upright
-  for the last 2 s of a 20 s episode) from 10 new starts near hanging, for the identified
-  SdnController and for the demonstrator, both sampled as the data; and Drake's ``Linearize``
+  for the last 2 s of a 20 s episode, and of a 60 s one) from 10 new starts near hanging, and
+  in 20 s from 10 new random starts (the demonstrations' box), for the identified
+  SdnController and for the demonstrator, both sampled as the data (and the demonstrator from
+  the near-hanging starts moved by 1e-9 rad on the first joint: how chaotic the swing-up is);
+  and Drake's ``Linearize``
   of the learned balance mode's continuous loop at upright against the true LQR loop's
   eigenvalues.
 
@@ -21,17 +25,24 @@ closed loop:
 
 ``--pendulum`` adds the shipped pendulum teacher (K = 3, its 10,000 pairs); ``--inspection``
 the inspection tour (K = 5) from camera images with the image encoder, with reduced settings.
-Writes ``results.json`` and ``results.md`` into ``--out`` and prints the table.
+Writes ``results.json`` (the rows, with the command, the machine and the versions that made
+them) and ``results.md`` (:func:`table`) into ``--out`` after every system, and prints the
+table. ``docs/results/identify_systems.json`` is such a file; the README's identify table is
+``table`` of its rows (``tests/test_docs_tables.py`` checks that they agree).
 """
 
 import argparse
+import dataclasses
 import json
+import os
+import platform
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from sdn_drake import testing_systems
+from sdn_drake.testing import systems as testing_systems
 from sdn_drake.diagrams.fixed_mode import mode_closed_loop
 from sdn_drake.diagrams.inspection import DEFAULT_INSPECTION, inspection_goals
 from sdn_drake.diagrams.pendulum import record_demonstrations
@@ -44,7 +55,9 @@ from sdn_drake.policy import Policy
 from sdn_drake.systems import PendulumEnergyTeacher, SdnController
 from sdn_drake.systems.teacher import EnergyTeacherGains
 from sdn_drake.tasks.execution import ExecutionConfig
-from sdn_drake.tasks.identify import IdentifyConfig, run_identify
+from sdn_drake.files import atomic_write
+from sdn_drake.tasks.common import provenance
+from sdn_drake.tasks.identify import IdentifyConfig, fit_stage, prepare_stage, run_identify
 from sdn_drake.tasks.inspection import (goals_recovered, inspection_sdn_config,
                                         per_frame_rmse_deg, record_tour)
 
@@ -53,16 +66,31 @@ REFERENCE_TOLERANCE_DEG = 0.5   # and its setpoints within 0.5 deg
 WEIGHT_TOLERANCE = 0.05         # a linear restart's terms within 5 %
 
 
+DEFAULT_RESTARTS = IdentifyConfig().restarts
+
+
 def config(args) -> IdentifyConfig:
-    return IdentifyConfig(seed=0, restarts=args.restarts,
-                          execution=ExecutionConfig(workers=args.workers))
+    return IdentifyConfig(seed=0, execution=ExecutionConfig(workers=args.workers))
 
 
-def restart_accuracy(system, out: Path, result, demos) -> list[bool]:
+def extra_restarts(system, demos, result, args, out: Path) -> list:
+    """``args.restarts`` - identify's default restarts more final fits at the chosen K, seeds
+    following identify's, their checkpoints beside identify's (not timed)."""
+    count = args.restarts - DEFAULT_RESTARTS
+    if count <= 0:
+        return []
+    demos, family, _ = prepare_stage(demos, system.family, system.model)
+    settings = dataclasses.replace(config(args), seed=DEFAULT_RESTARTS, restarts=count)
+    return fit_stage(demos, family, settings.encoder, settings, result.num_modes,
+                     out / "extra_checkpoints", progress=False)
+
+
+def restart_accuracy(system, out: Path, restarts, demos) -> list[bool]:
     """Per final restart: whether its laws meet the table's accuracy (all K modes)."""
     meets = []
-    for restart in result.restarts:
-        policy = Policy(out / "checkpoints" / f"sdn_seed{restart.seed}.npz")
+    for restart in restarts:
+        folder = "checkpoints" if restart.seed < DEFAULT_RESTARTS else "extra_checkpoints"
+        policy = Policy(out / folder / f"sdn_seed{restart.seed}.npz")
         if policy.num_modes != system.num_modes:
             meets.append(False)
             continue
@@ -112,30 +140,41 @@ def bench_system(name: str, args, out: Path) -> dict:
     demos = testing_systems.demonstrations(system, args.samples, seed=0)
     recorded = time.perf_counter() - t0
     result = run_identify(demos, system.family, out / name, config(args), plant=system.model,
-                          progress=False, force=True)
+                          progress=False, force=True, verbose=False)
     identify_seconds = result.timings["total_s"]
+    restarts = result.restarts + extra_restarts(system, demos, result, args, out / name)
     policy = result.policy
     errors = testing_systems.law_errors(system, policy, policy.mode(demos.states),
                                         demos.teacher_mode)
-    agreements = [r.mode_agreement for r in result.restarts]
+    agreements = [r.mode_agreement for r in restarts]
     row = {"system": name, "joints": system.family.num_joints,
            "actuators": system.family.num_actions, "true_K": system.num_modes,
            "chosen_K": result.num_modes, "samples": len(demos),
            "agreement_chosen": result.mode_agreement,
            "restarts_at_95": int(sum(a >= 0.95 for a in agreements)),
-           "restarts_accurate": int(sum(restart_accuracy(system, out / name, result, demos))),
+           "restarts_accurate": int(sum(restart_accuracy(system, out / name, restarts,
+                                                         demos))),
            "restarts": len(agreements), "agreements": agreements, **errors,
            "doubts": [d.message for d in result.doubts], "start": result.start["strategy"],
            "curve": result.selection["curve"], "identify_seconds": identify_seconds,
            "recording_seconds": recorded, "timings": result.timings}
     if isinstance(system, testing_systems.DrakeDemonstrator):
-        starts = system.starts_near_hanging(10, seed=1000)
-        learned = testing_systems.swing_up_successes(system, lambda: SdnController(policy),
-                                                     starts)
-        teacher = testing_systems.swing_up_successes(system, system.teacher, starts)
-        row["swing_up"] = {"learned": learned, "demonstrator": teacher,
-                           "learned_where_demonstrator": all(
-                               a for a, b in zip(learned, teacher) if b)}
+        near_hanging = system.starts_near_hanging(10, seed=1000)
+        for key, starts, seconds in (("swing_up", near_hanging, 20.0),
+                                     ("swing_up_60s", near_hanging, 60.0),
+                                     ("random_starts", system.initial_states(10, seed=1000),
+                                      20.0)):
+            learned = testing_systems.swing_up_successes(
+                system, lambda: SdnController(policy), starts, seconds)
+            teacher = testing_systems.swing_up_successes(system, system.teacher, starts,
+                                                         seconds)
+            row[key] = {"learned": learned, "demonstrator": teacher,
+                        "learned_where_demonstrator": all(
+                            a for a, b in zip(learned, teacher) if b)}
+        # How chaotic the swing-up is: the demonstrator from the same starts moved by 1e-9.
+        moved = near_hanging + np.r_[1e-9, np.zeros(near_hanging.shape[1] - 1)]
+        perturbed = testing_systems.swing_up_successes(system, system.teacher, moved)
+        row["swing_up"]["demonstrator_moved_1e-9"] = perturbed
         row["balance_eigenvalues"] = balance_check(system, policy, errors)
         row["closed_loop"] = None
     else:
@@ -151,7 +190,7 @@ def bench_pendulum(args, out: Path) -> dict:
                                   episode_steps=40)
     family = GYM_PENDULUM.law_family()
     result = run_identify(demos, family, out / "pendulum_teacher", config(args),
-                          progress=False, force=True)
+                          progress=False, force=True, verbose=False)
     table = EnergyTeacherGains().mode_parameters(noise)
     predicted = result.policy.mode(demos.states)
     matching = best_mode_matching(predicted, demos.teacher_mode, result.num_modes, 3)
@@ -180,7 +219,8 @@ def bench_inspection(args, out: Path) -> dict:
                               selection=ModeSelectionConfig(max_modes=7, restarts=1,
                                                             epochs=epochs))
     result = run_identify(demos, spec.law_family(), out / "inspection", settings,
-                          encoder=ImageEncoderSpec(), progress=False, force=True)
+                          encoder=ImageEncoderSpec(), progress=False, force=True,
+                          verbose=False)
     table = result.policy.mode_table
     cost = per_frame_rmse_deg(table[:, None], goals[None])
     agreements = [r.mode_agreement for r in result.restarts]
@@ -201,15 +241,21 @@ def bench_inspection(args, out: Path) -> dict:
 def table(rows: list[dict]) -> str:
     """The results as a Markdown table (one row per system)."""
     lines = ["| system | joints / actuators | true K | chosen K | agreement (chosen) | "
-             "restarts accurate | gain error | reference error (deg) | closed loop | "
-             "identify (s) |", "|---|---|---|---|---|---|---|---|---|---|"]
+             "restarts ≥ 95 % | restarts accurate | gain error | reference error (deg) | "
+             "closed loop | identify (s) |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         gain = "–" if r["gain_rel_error"] is None else f"{100 * r['gain_rel_error']:.2f} %"
         ref = "–" if r["reference_error_deg"] is None else f"{r['reference_error_deg']:.3f}"
         if r.get("swing_up"):
             s, e = r["swing_up"], r["balance_eigenvalues"]
-            closed = (f"swing-up {sum(s['learned'])}/10 (demonstrator {sum(s['demonstrator'])}"
-                      f"/10); balance eig. within {100 * e['max_relative_difference']:.2f} %")
+            w, long = r["random_starts"], r["swing_up_60s"]
+            closed = (f"up and held from near hanging {sum(s['learned'])}/10 in 20 s "
+                      f"(demonstrator {sum(s['demonstrator'])}/10; from the starts moved by "
+                      f"1e-9: {sum(s['demonstrator_moved_1e-9'])}/10), "
+                      f"{sum(long['learned'])}/10 in 60 s ({sum(long['demonstrator'])}/10); "
+                      f"from random starts {sum(w['learned'])}/10 in 20 s "
+                      f"({sum(w['demonstrator'])}/10); balance eigenvalues within "
+                      f"{100 * e['max_relative_difference']:.2f} %")
         elif r["closed_loop"]:
             c = r["closed_loop"]
             closed = f"RMS {c['rms_deg_median']:.3f}° / {c['rms_deg_max']:.3f}°"
@@ -218,9 +264,23 @@ def table(rows: list[dict]) -> str:
         accurate = ("–" if r["restarts_accurate"] is None
                     else f"{r['restarts_accurate']}/{r['restarts']}")
         lines.append(f"| {r['system']} | {r['joints']} / {r['actuators']} | {r['true_K']} | "
-                     f"{r['chosen_K']} | {r['agreement_chosen']:.4f} | {accurate} | {gain} | "
+                     f"{r['chosen_K']} | {r['agreement_chosen']:.4f} | "
+                     f"{r['restarts_at_95']}/{r['restarts']} | {accurate} | {gain} | "
                      f"{ref} | {closed} | {r['identify_seconds']:.0f} |")
     return "\n".join(lines) + "\n"
+
+
+def machine() -> str:
+    """The CPU's model name and the cores this process may use."""
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{model}, {len(os.sched_getaffinity(0))} cores"
 
 
 def main():
@@ -237,17 +297,18 @@ def main():
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
-    for name in args.systems:
-        rows.append(bench_system(name, args, args.out))
+    runs = [lambda name=name: bench_system(name, args, args.out) for name in args.systems]
+    runs += [lambda: bench_pendulum(args, args.out)] if args.pendulum else []
+    runs += [lambda: bench_inspection(args, args.out)] if args.inspection else []
+    made = {"command": " ".join(["benchmarks/identify_systems.py", *sys.argv[1:]]),
+            "machine": machine(), **provenance()}
+    for run in runs:
+        rows.append(run())
         print(table(rows[-1:]), flush=True)
-    if args.pendulum:
-        rows.append(bench_pendulum(args, args.out))
-        print(table(rows[-1:]), flush=True)
-    if args.inspection:
-        rows.append(bench_inspection(args, args.out))
-        print(table(rows[-1:]), flush=True)
-    (args.out / "results.json").write_text(json.dumps(rows, indent=2))
-    (args.out / "results.md").write_text(table(rows))
+        # Written after every system, so a stopped run keeps the rows it finished.
+        results = json.dumps({"provenance": made, "rows": rows}, indent=2)
+        for name, text in (("results.json", results), ("results.md", table(rows))):
+            atomic_write(args.out / name, lambda tmp, text=text: tmp.write_text(text))
     print(table(rows))
 
 

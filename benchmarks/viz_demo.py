@@ -128,7 +128,7 @@ def main(argv=None):
     timed("report.md + report.html", write_report)
     total = sum(v for k, v in timings.items() if not k.startswith("simulate"))
     if args.browser:
-        from sdn_drake.viz.browser import check_in_browser
+        from sdn_drake.testing.browser import check_in_browser
         report, replay = timed("browser check", check_in_browser, out / "report.html",
                                out / "pendulum_replay.html", out / "browser")
         print(f"browser: {len(report.images)} images loaded, console errors "

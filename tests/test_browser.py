@@ -15,8 +15,8 @@ from PIL import Image
 from sdn_drake.diagrams import PendulumClosedLoop
 from sdn_drake.systems import BALANCE, MODE_COLOURS, MODE_NAMES, PUMP, PendulumEnergyTeacher
 from sdn_drake.viz import write_html_report, write_pendulum_gif, write_pendulum_replay
-from sdn_drake.viz import browser
-from sdn_drake.viz.browser import BrowserUnavailable, check_report, check_replay, start_chromium
+from sdn_drake.testing import browser
+from sdn_drake.testing.browser import BrowserUnavailable, check_report, check_replay, start_chromium
 
 pytestmark = pytest.mark.slow     # about 10 s: a browser start and two pages
 

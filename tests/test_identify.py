@@ -8,7 +8,8 @@ import pytest
 import torch
 
 import sdn_drake
-from sdn_drake import Demonstrations, testing_systems
+from sdn_drake import Demonstrations
+from sdn_drake.testing import systems as testing_systems
 from sdn_drake.analysis.plant_modes import analyse_plant_modes
 from sdn_drake.cli import main
 from sdn_drake.config import ConfigError, dump_config, load_config

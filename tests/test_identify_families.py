@@ -10,7 +10,8 @@ import pytest
 import torch
 
 import sdn_drake
-from sdn_drake import Demonstrations, testing_systems
+from sdn_drake import Demonstrations
+from sdn_drake.testing import systems as testing_systems
 from sdn_drake.demonstrations import DemonstrationError
 from sdn_drake.laws import PidLawFamily
 from sdn_drake.linear_laws import LinearLawFamily

@@ -12,7 +12,7 @@ from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, InitializeAutoDif
 from pydrake.examples import AcrobotPlant, AcrobotSpongController
 from pydrake.systems.primitives import Linearize
 
-from sdn_drake import testing_systems
+from sdn_drake.testing import systems as testing_systems
 from sdn_drake.config import ConfigError, dump_config
 from sdn_drake.demonstrations import Demonstrations
 from sdn_drake.diagrams.fixed_mode import mode_closed_loop

@@ -92,7 +92,7 @@ def _assert_same_training(local, other):
 def test_a_cluster_of_separate_node_processes_gives_the_local_numbers():
     import ray
 
-    from sdn_drake.testing_cluster import LocalRayCluster
+    from sdn_drake.testing.cluster import LocalRayCluster
 
     jobs = _training_jobs()
     local = list(run_jobs(train_sdn, jobs, ExecutionConfig(workers=2)))

@@ -8,7 +8,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
-from sdn_drake import testing_systems
+from sdn_drake.testing import systems as testing_systems
 from sdn_drake.demonstrations import (DemonstrationError, Demonstrations, from_drake_logs,
                                       read_csv, read_demonstrations)
 from sdn_drake.diagrams.plant import (PlantModelError, add_model, build_plant_loop,

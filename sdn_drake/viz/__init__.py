@@ -1,8 +1,8 @@
 """Seeing it move: Meshcat replays (standalone HTML), GIF animations and the HTML report.
 
 Every function takes plain arrays, :class:`~sdn_drake.diagrams.Rollout` records and paths, and
-writes one file. :mod:`sdn_drake.viz.browser` (headless Chromium checks) needs the ``test`` extra
-and is imported on its own.
+writes one file. The headless Chromium checks of these files are test code:
+:mod:`sdn_drake.testing.browser`.
 """
 
 from sdn_drake.viz.animation import ModeMap, write_camera_gif, write_pendulum_gif
