@@ -222,3 +222,18 @@ def test_linearize_of_the_learned_loop_is_the_lqr_loop(tmp_path, acrobot):
     autodiff.get_input_port(0).FixValue(ad_context, [AutoDiffXd(v) for v in [0.1, 0, 0, 0]])
     assert np.isfinite(autodiff.get_output_port(0).Eval(ad_context)[0].value())
 
+
+
+def test_a_gain_of_the_wrong_shape_is_one_line_naming_the_term(tmp_path):
+    """A fixed weight with one number per joint where the family has one actuator, and a
+    reference that is not a whole state: ConfigErrors naming the file, term and shape."""
+    path = tmp_path / "family.yaml"
+    path.write_text("law: linear\nnum_joints: 2\nactuated_joints: [1]\nfeatures: [e0, e1]\n"
+                    "fixed: {e0: [1.0, 2.0]}\n")
+    with pytest.raises(ConfigError, match=r"family.yaml.*fixed\['e0'\] must be 1 numbers "
+                                          r"\(one per actuator\), got \[1.0, 2.0\]"):
+        load_family(path)
+    path.write_text("law: linear\nnum_joints: 2\nactuated_joints: [1]\nfeatures: [e0]\n"
+                    "reference: [0.0, 0.0]\n")
+    with pytest.raises(ConfigError, match=r"reference must be 4 finite numbers"):
+        load_family(path)
