@@ -7,6 +7,7 @@ as it was and nothing half-written.
 """
 
 import contextlib
+import errno
 import json
 import math
 import os
@@ -133,19 +134,34 @@ def check_output_folder(out, inputs: Iterable = (), force: bool | None = False) 
     return out
 
 
+MIN_FREE_BYTES = 64 * 2 ** 20
+"""Free space (bytes) an output folder's disk must have before a run starts."""
+
+
 @contextlib.contextmanager
 def atomic_output_dir(out, inputs: Iterable = (), force: bool = False):
     """Yields a temporary folder beside ``out`` that replaces ``out`` only if the block succeeds.
 
-    ``out`` is first checked with :func:`check_output_folder`. A failed or interrupted run
+    ``out`` is first checked with :func:`check_output_folder`, and before any work that it can
+    be replaced (writable) and that its disk has :data:`MIN_FREE_BYTES` free; a disk that
+    fills up during the run is named. A failed or interrupted run
     (any exception, KeyboardInterrupt and SystemExit included) leaves any earlier ``out``
     untouched and removes its own partial folder; the swap's two renames are inside that
     clean-up, and the result carries the marker file.
     """
     out = check_output_folder(out, inputs, force)
+    if out.exists() and not os.access(out, os.W_OK | os.X_OK):
+        raise OutputFolderError(f"{out}: the folder is not writable (its permissions), so the "
+                                "new output could not replace it; make it writable or give "
+                                "another --out")
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         remove_stale_partials(out)
+        free = shutil.disk_usage(out.parent).free
+        if free < MIN_FREE_BYTES:
+            raise OutputFolderError(f"{out}: only {free / 2 ** 20:.0f} MiB free on its disk, "
+                                    f"less than the {MIN_FREE_BYTES / 2 ** 20:.0f} MiB a run "
+                                    "needs; free some space or give another --out")
         tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-{os.getpid()}-",
                                     dir=out.parent))
     except OSError as err:
@@ -155,7 +171,14 @@ def atomic_output_dir(out, inputs: Iterable = (), force: bool = False):
     try:
         os.chmod(tmp, _user_folder_mode())
         mark_output_folder(tmp)
-        yield tmp
+        try:
+            yield tmp
+        except OSError as err:
+            if err.errno == errno.ENOSPC:
+                raise OutputFolderError(f"{out}: the disk filled up while the output was "
+                                        "written (No space left on device); the previous "
+                                        "output is unchanged") from err
+            raise
         try:
             if out.exists():
                 old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-{os.getpid()}-",

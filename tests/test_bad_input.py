@@ -9,6 +9,7 @@ import re
 import subprocess
 import sys
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -465,3 +466,35 @@ def test_a_report_shows_html_in_its_markdown_as_text(tmp_path):
     page = write_html_report(tmp_path).read_text()
     assert "<script>" not in page and "&lt;script&gt;alert(1)&lt;/script&gt;" in page
     assert "&lt;b&gt;x&lt;/b&gt;" in page
+
+
+def test_an_output_that_cannot_be_written_is_refused_before_any_work(tmp_path, monkeypatch):
+    """A folder that is not writable, a disk with too little space: refused before the block
+    runs; a disk that fills up during the run: named, the previous output kept."""
+    import errno
+    import shutil
+    from sdn_drake import files
+    out = tmp_path / "out"
+    with atomic_output_dir(out) as work:
+        (work / "result.txt").write_text("first")
+    ran = []
+    real_access = os.access
+    monkeypatch.setattr(os, "access", lambda path, mode: False if Path(path) == out
+                        else real_access(path, mode))
+    with pytest.raises(OutputFolderError, match="out: the folder is not writable"):
+        with atomic_output_dir(out):
+            ran.append(True)
+    monkeypatch.setattr(os, "access", real_access)
+    usage = shutil.disk_usage(tmp_path)
+    monkeypatch.setattr(files.shutil, "disk_usage",
+                        lambda path: usage._replace(free=files.MIN_FREE_BYTES // 2))
+    with pytest.raises(OutputFolderError, match=r"out: only 32 MiB free on its disk, less than the 64 MiB"):
+        with atomic_output_dir(out):
+            ran.append(True)
+    monkeypatch.undo()
+    assert ran == []
+    with pytest.raises(OutputFolderError, match="out: the disk filled up while the output"):
+        with atomic_output_dir(out) as work:
+            raise OSError(errno.ENOSPC, "No space left on device")
+    assert (out / "result.txt").read_text() == "first"
+    assert not [p for p in tmp_path.iterdir() if ".partial-" in p.name]
