@@ -60,10 +60,16 @@ def test_report_loads_with_its_images(run, driver, tmp_path):
     seen = check_report(driver, out / "report.html", tmp_path)
     print(f"report screenshot: {seen.screenshot}")
     assert seen.console_errors == []
-    assert [i["src"] for i in seen.images] == ["angle.png", "swing.gif"]
+    assert [i["source"] for i in seen.images] == ["angle.png", "swing.gif"]
     assert all(i["naturalWidth"] > 0 and i["naturalHeight"] > 0 for i in seen.images), \
         seen.images
     assert seen.images[1]["naturalWidth"] == 512                      # the GIF itself
+    # The page holds its images: moved alone to another folder, it shows them all.
+    alone = tmp_path / "alone"
+    alone.mkdir()
+    (alone / "report.html").write_bytes((out / "report.html").read_bytes())
+    moved = check_report(driver, alone / "report.html", tmp_path / "moved")
+    assert all(i["embedded"] and i["naturalWidth"] > 0 for i in moved.images), moved.images
 
 
 def colour_pixels(image: np.ndarray, hex_colour: str, tolerance: int = 40) -> int:
@@ -104,7 +110,7 @@ def test_the_pipeline_report_and_replay_in_the_browser(quick_pendulum_run, drive
     out, _ = quick_pendulum_run
     seen = check_report(driver, out / "report.html", out / "browser")
     assert seen.console_errors == []
-    names = {i["src"] for i in seen.images}
+    names = {i["source"] for i in seen.images}
     assert {"controller_response.png", "swing_up.gif", "stability/certified_regions.png"} <= names
     assert all(i["naturalWidth"] > 0 for i in seen.images), seen.images
     replay = check_replay(driver, out / "replay.html", out / "browser", FRACTIONS)

@@ -175,7 +175,8 @@ def test_html_report(tmp_path):
     Image.new("RGB", (20, 10), "blue").save(tmp_path / "anim.gif")
     (tmp_path / "replay.html").write_text("<html></html>")
     (tmp_path / "report.md").write_text(
-        "# Run 7\n\nSome *text*.\n\n| a | b |\n|---|---|\n| 1 | 2 |\n")
+        "# Run 7\n\nSome *text*.\n\n| a | b |\n|---|---|\n| 1 | 2 |\n\n![inline](anim.gif)\n"
+        "![elsewhere](https://example.org/x.png)\n")
     path = write_html_report(tmp_path, figures=[("figs/a plot.png", "a <plot>")],
                              animations=[("anim.gif", "it moves")],
                              replays=[("replay.html", "the replay")])
@@ -183,8 +184,15 @@ def test_html_report(tmp_path):
     assert path == tmp_path / "report.html"
     assert "<title>Run 7</title>" in page and "<em>text</em>" in page
     assert re.search(r"<table>.*<td>1</td>\s*<td>2</td>", page, re.S)
-    assert '<img src="figs/a%20plot.png" alt="a &lt;plot&gt;">' in page
-    assert '<img src="anim.gif"' in page and '<a href="replay.html">the replay</a>' in page
+    png = base64.b64encode((tmp_path / "figs" / "a plot.png").read_bytes()).decode()
+    assert (f'<img src="data:image/png;base64,{png}" data-source="figs/a plot.png" '
+            'alt="a &lt;plot&gt;">') in page
+    assert '<img src="data:image/gif;base64,' in page and 'data-source="anim.gif"' in page
+    assert '<a href="replay.html">the replay</a>' in page
+    assert re.search(r'<img alt="inline" src="data:image/gif;base64,[^"]+" '
+                     r'data-source="anim.gif"', page)             # the markdown's own image
+    assert 'src="https://example.org/x.png"' in page             # left as written
+    page = page.replace('src="https://example.org/x.png"', "")
     assert "http" not in page.replace('content="width', "")       # no network links
     with pytest.raises(FileNotFoundError, match="missing.png"):
         write_html_report(tmp_path, figures=[("missing.png", "x")])

@@ -107,7 +107,8 @@ def check_report(driver, report_html, out_dir) -> ReportCheck:
     wait_for(driver, "return document.readyState === 'complete' && "
              "Array.from(document.images).every(i => i.complete)", what="the report's images")
     images = driver.execute_script(
-        "return Array.from(document.images).map(i => ({src: i.getAttribute('src'), "
+        "return Array.from(document.images).map(i => ({source: i.dataset.source || "
+        "i.getAttribute('src'), embedded: i.src.startsWith('data:'), "
         "naturalWidth: i.naturalWidth, naturalHeight: i.naturalHeight}))")
     height, chrome = driver.execute_script(
         "return [document.documentElement.scrollHeight, window.outerHeight - window.innerHeight]")

@@ -1,18 +1,22 @@
 """``report.html`` beside a ``report.md``: the same text and tables, the figures and animations
 inline, links to the Meshcat replays, one small stylesheet.
 
-The page is one file; its figures, GIFs and replays stay beside it and are linked relatively, so
-the folder opens from the file system (or moves as a whole) with no server and no network.
+The page is one file that holds its figures and GIFs (embedded as data URIs, each ``<img>``
+naming its file in ``data-source``), so it shows whole when moved or sent alone; the Meshcat
+replays are pages of their own beside it, linked relatively. Nothing needs a server or the
+network.
 The markdown is converted with the ``markdown`` package (its ``tables`` extension), a small,
 well-kept pure-Python dependency: tables are most of what the reports hold.
 """
 
 from __future__ import annotations
 
+import base64
 import html
+import re
 from collections.abc import Sequence
 from pathlib import Path, PurePosixPath
-from urllib.parse import quote
+from urllib.parse import quote, unquote
 
 import markdown
 
@@ -34,21 +38,52 @@ ul.replays li { margin: 0.3em 0; }
 """
 
 
-def _asset(out_dir: Path, name: str, kind: str) -> str:
+MIME_TYPES = {".png": "image/png", ".gif": "image/gif", ".svg": "image/svg+xml",
+              ".jpg": "image/jpeg", ".jpeg": "image/jpeg"}
+"""The image files a report embeds, by suffix."""
+
+
+def _asset(out_dir: Path, name: str, kind: str) -> PurePosixPath:
     """Checks that ``name`` is a relative path to an existing file under ``out_dir``; returns
-    it URL-quoted for a relative link."""
+    it as a relative path."""
     relative = PurePosixPath(str(name).replace("\\", "/"))
     if relative.is_absolute() or ".." in relative.parts:
         raise ValueError(f"{kind} {name!r} must be a path relative to {out_dir} inside it, "
                          "so that the report's links work when the folder moves")
     if not (out_dir / relative).is_file():
         raise FileNotFoundError(f"{kind} {name!r} not found in {out_dir}")
-    return quote(str(relative))
+    return relative
 
 
-def _figure_html(src: str, caption: str) -> str:
-    return (f'<figure><img src="{src}" alt="{html.escape(caption, quote=True)}">'
+def _data_uri(out_dir: Path, relative: PurePosixPath) -> str:
+    """The image file as a ``data:`` URI; ValueError for a file that is not an image."""
+    mime = MIME_TYPES.get(relative.suffix.lower())
+    if mime is None:
+        raise ValueError(f"{relative}: not an image the report can embed "
+                         f"({', '.join(MIME_TYPES)})")
+    return f"data:{mime};base64," + base64.b64encode((out_dir / relative).read_bytes()).decode()
+
+
+def _figure_html(out_dir: Path, relative: PurePosixPath, caption: str) -> str:
+    return (f'<figure><img src="{_data_uri(out_dir, relative)}" '
+            f'data-source="{html.escape(str(relative), quote=True)}" '
+            f'alt="{html.escape(caption, quote=True)}">'
             f"<figcaption>{html.escape(caption)}</figcaption></figure>")
+
+
+def _embed_markdown_images(page: str, out_dir: Path) -> str:
+    """The markdown's own images (``![..](file.png)``) embedded where the file is an image
+    inside ``out_dir``; other sources are left as written."""
+    def embed(match):
+        source = html.unescape(match[2])
+        relative = PurePosixPath(unquote(source))
+        if relative.is_absolute() or ".." in relative.parts or ":" in source \
+                or relative.suffix.lower() not in MIME_TYPES \
+                or not (out_dir / relative).is_file():
+            return match[0]
+        return (f'<img{match[1]} src="{_data_uri(out_dir, relative)}" '
+                f'data-source="{html.escape(str(relative), quote=True)}"')
+    return re.sub(r'<img([^>]*?) src="([^"]*)"', embed, page)
 
 
 def markdown_to_html(markdown_text: str, title: str, extra_body: str = "") -> str:
@@ -74,8 +109,9 @@ def write_html_report(out_dir, markdown_name: str = "report.md", html_name: str 
 
     Args:
         out_dir: the run's folder; every file named below is relative to it.
-        markdown_name: the markdown report to convert (its own ``![..](..)`` images and links
-            stay as written, so they should be relative too).
+        markdown_name: the markdown report to convert (its own ``![..](..)`` images inside
+            ``out_dir`` are embedded too; its links stay as written, so they should be
+            relative).
         html_name: the page to write (atomically).
         figures: (file, caption) pairs of images (PNG, SVG) shown under "Figures".
         animations: (file, caption) pairs of GIFs shown under "Animations" (they play inline).
@@ -98,16 +134,16 @@ def write_html_report(out_dir, markdown_name: str = "report.md", html_name: str 
     for heading, items in (("Figures", figures), ("Animations", animations)):
         if items:
             parts.append(f"<h2>{heading}</h2>")
-            parts += [_figure_html(_asset(out_dir, name, heading[:-1].lower()), caption)
-                      for name, caption in items]
+            parts += [_figure_html(out_dir, _asset(out_dir, name, heading[:-1].lower()),
+                                   caption) for name, caption in items]
     if replays:
         parts.append("<h2>Meshcat replays</h2>\n<p>Each opens in the browser from this folder "
                      "(no server needed); the animation plays and loops, and Meshcat's "
                      "Animations panel (Open Controls, top right) pauses and scrubs it.</p>")
-        links = [f'<li><a href="{_asset(out_dir, name, "replay")}">{html.escape(caption)}</a>'
-                 "</li>" for name, caption in replays]
+        links = [f'<li><a href="{quote(str(_asset(out_dir, name, "replay")))}">'
+                 f"{html.escape(caption)}</a></li>" for name, caption in replays]
         parts.append("<ul class=\"replays\">\n" + "\n".join(links) + "\n</ul>")
-    page = markdown_to_html(text, title, "\n".join(parts))
+    page = _embed_markdown_images(markdown_to_html(text, title, "\n".join(parts)), out_dir)
     target = out_dir / html_name
     tmp = target.with_name(f".{target.name}.partial")
     tmp.write_text(page, encoding="utf-8")
