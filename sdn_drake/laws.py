@@ -45,12 +45,41 @@ def wrap_angle(angle):
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
-class PackedParameters:
-    """How a law family packs one mode's parameters, shared by every family: the learned
-    parameters (``learned``, in that order), each one value per actuator
-    (``num_actions``), side by side in one vector (a column of the SDN's bias-free output
-    layer); the others take ``default(name)``. A family gives ``parameter_names`` (all of
-    them), ``learned``, ``num_actions`` and ``default``."""
+def check_action_limits(family, count: int, per: str):
+    """Checks a family's ``action_limits`` (``count`` entries, a limit > 0 or None each, one
+    per ``per``: "joint" or "actuator"), given only without ``action_limit``; stores them as
+    floats."""
+    if not family.action_limits:
+        return
+    name = type(family).__name__
+    if family.action_limit is not None:
+        raise ValueError(f"{name}: give action_limit (every {per}) or action_limits (per "
+                         f"{per}), not both")
+    require(family, len(family.action_limits) == count, "action_limits",
+            f"{count} entries (a limit or null per {per})")
+    for j, limit in enumerate(family.action_limits):
+        if limit is not None and not (math.isfinite(limit) and limit > 0):
+            raise ValueError(f"{name}.action_limits[{j}] must be > 0 or null, got {limit!r}")
+    family.action_limits = [None if x is None else float(x) for x in family.action_limits]
+
+
+class LawFamilyBase:
+    """What every law family shares: its actuator limits, and how it packs one mode's
+    parameters: the learned parameters (``learned``, in that order), each one value per
+    actuator (``num_actions``), side by side in one vector (a column of the SDN's bias-free
+    output layer); the others take ``default(name)``. A family gives ``parameter_names`` (all
+    of them), ``learned``, ``num_actions``, ``default``, ``action_limit`` and
+    ``action_limits``."""
+
+    @property
+    def limit_vector(self) -> np.ndarray | None:
+        """(m,) actuator limits with inf where unlimited, or None when nothing saturates."""
+        if self.action_limits:
+            limits = np.array([np.inf if x is None else x for x in self.action_limits])
+            return None if np.all(np.isinf(limits)) else limits
+        if self.action_limit is None:
+            return None
+        return np.full(self.num_actions, float(self.action_limit))
 
     @property
     def num_learned(self) -> int:
@@ -96,7 +125,7 @@ class PackedParameters:
 
 
 @dataclass
-class PidLawFamily(PackedParameters, Checked):
+class PidLawFamily(LawFamilyBase, Checked):
     """Which PID parameters are learned per mode and the fixed values of the others.
 
     A typed config (see :mod:`sdn_drake.config`): it reads from and writes to YAML, and
@@ -171,17 +200,7 @@ class PidLawFamily(PackedParameters, Checked):
             if self.wrap_error and not all(self.wrap_joints):
                 raise ValueError("PidLawFamily: wrap_error is true but wrap_joints leaves some "
                                  "joints unwrapped; give one of the two")
-        if self.action_limits:
-            if self.action_limit is not None:
-                raise ValueError("PidLawFamily: give action_limit (every joint) or "
-                                 "action_limits (per joint), not both")
-            require(self, len(self.action_limits) == n, "action_limits",
-                    f"{n} entries (a limit or null per joint)")
-            for j, limit in enumerate(self.action_limits):
-                if limit is not None and not (math.isfinite(limit) and limit > 0):
-                    raise ValueError(f"PidLawFamily.action_limits[{j}] must be > 0 or null, "
-                                     f"got {limit!r}")
-            self.action_limits = [None if x is None else float(x) for x in self.action_limits]
+        check_action_limits(self, n, "joint")
 
     @property
     def wrap_mask(self) -> np.ndarray:
@@ -189,16 +208,6 @@ class PidLawFamily(PackedParameters, Checked):
         if self.wrap_joints:
             return np.array(self.wrap_joints, dtype=bool)
         return np.full(self.num_joints, bool(self.wrap_error))
-
-    @property
-    def limit_vector(self) -> np.ndarray | None:
-        """(n,) actuator limits with inf on unlimited joints, or None when no joint saturates."""
-        if self.action_limits:
-            limits = np.array([np.inf if x is None else x for x in self.action_limits])
-            return None if np.all(np.isinf(limits)) else limits
-        if self.action_limit is None:
-            return None
-        return np.full(self.num_joints, float(self.action_limit))
 
     @property
     def num_actions(self) -> int:

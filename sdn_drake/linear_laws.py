@@ -50,7 +50,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sdn_drake.checks import Checked, at_least, positive, require
-from sdn_drake.laws import PackedParameters, censored_normal_log_prob, wrap_angle
+from sdn_drake.laws import (LawFamilyBase, censored_normal_log_prob, check_action_limits,
+                            wrap_angle)
 
 LAW_KIND = "linear"
 PFL_BIAS = "pfl_bias"
@@ -99,7 +100,7 @@ def _feature_unit(factors, joint_units) -> str:
 
 
 @dataclass
-class LinearLawFamily(PackedParameters, Checked):
+class LinearLawFamily(LawFamilyBase, Checked):
     """A law family linear in its parameters over named features (see the module docstring).
 
     A typed config: it reads from and writes to YAML (``law: linear`` selects it in a family
@@ -185,17 +186,7 @@ class LinearLawFamily(PackedParameters, Checked):
         require(self, bool(self.learned), "fixed", "to leave at least one term learned")
         if self.action_limit is not None:
             positive(self, "action_limit")
-        if self.action_limits:
-            if self.action_limit is not None:
-                raise ValueError("LinearLawFamily: give action_limit (every actuator) or "
-                                 "action_limits (per actuator), not both")
-            require(self, len(self.action_limits) == m, "action_limits",
-                    f"{m} entries (a limit or null per actuator)")
-            for j, limit in enumerate(self.action_limits):
-                if limit is not None and not (math.isfinite(limit) and limit > 0):
-                    raise ValueError(f"LinearLawFamily.action_limits[{j}] must be > 0 or "
-                                     f"null, got {limit!r}")
-            self.action_limits = [None if x is None else float(x) for x in self.action_limits]
+        check_action_limits(self, m, "actuator")
         positive(self, "min_noise", unit="actuation units")
         positive(self, "dt", unit="s")
         if self.needs_plant and self.plant:
@@ -249,16 +240,6 @@ class LinearLawFamily(PackedParameters, Checked):
     def reference_state(self) -> np.ndarray:
         return (np.asarray(self.reference, dtype=float) if self.reference
                 else np.zeros(2 * self.num_joints))
-
-    @property
-    def limit_vector(self) -> np.ndarray | None:
-        """(m,) actuator limits with inf where unlimited, or None when nothing saturates."""
-        if self.action_limits:
-            limits = np.array([np.inf if x is None else x for x in self.action_limits])
-            return None if np.all(np.isinf(limits)) else limits
-        if self.action_limit is None:
-            return None
-        return np.full(self.num_actions, float(self.action_limit))
 
     def default(self, name: str) -> np.ndarray:
         """The weight of a term that is not learned: ``fixed``'s, else 1 for ``pfl_bias``,
