@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-test
 OUT ?= out/pendulum
 
-.PHONY: demo test bench bench-ray inspection suitcase sweep notebooks install install-test clean
+.PHONY: demo test docs bench bench-ray inspection suitcase sweep notebooks install install-test clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -28,8 +28,9 @@ $(TEST_STAMP): $(STAMP)
 	      "chromium-driver (tests/test_browser.py fails without them)" >&2; \
 	  fi; \
 	fi
-	@# The ray extra too: tests/test_ray.py runs a local Ray cluster (about a minute).
-	$(PY) -m pip install --quiet -c constraints.txt -e ".[test,ray]"
+	@# The ray extra too: tests/test_ray.py runs a local Ray cluster (about a minute); and
+	@# the docs extra: the suite builds the documentation site.
+	$(PY) -m pip install --quiet -c constraints.txt -e ".[test,ray,docs]"
 	touch $(TEST_STAMP)
 
 install: $(STAMP)
@@ -57,8 +58,11 @@ bench: $(STAMP)
 bench-ray: $(TEST_STAMP)
 	$(PY) benchmarks/bench_ray.py
 
+docs: $(TEST_STAMP)
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict
+
 notebooks: $(TEST_STAMP)
 	$(PY) examples/execute.py
 
 clean:
-	rm -rf $(VENV) out
+	rm -rf $(VENV) out site

@@ -496,10 +496,13 @@ def from_drake_logs(state_log, action_log, period: float, mode_log=None, start_t
     t_k+1 for a log every period: the pairing shifts the action log by one sample.
 
     Args:
-        state_log, action_log, mode_log: ``VectorLog`` s (``sample_times()``, ``data()``).
+        state_log: the plant state's ``VectorLog`` (``sample_times()``, ``data()``).
+        action_log: the actuation's ``VectorLog``.
         period: the control period (s).
+        mode_log: the demonstrator's mode's ``VectorLog`` (evaluation only), or None.
         start_time: t_0 (s); default the first state sample.
         episode: the episode index of every sample.
+        metadata: a dict stored with the demonstrations.
     Raises:
         DemonstrationError naming the log: sizes that do not fit (state 2n, action m <= n), time
         that goes back, NaN, or logs that cover fewer than two control periods.

@@ -203,8 +203,10 @@ class SdnController(LawPolicyController):
 
     Args:
         checkpoint: a path, or a :class:`~sdn_drake.policy.Policy` loaded from one.
-        switch, seed: the most probable mode (``"argmax"``, default) or one drawn from the
+        period: the sample period (s); default the law family's ``dt``.
+        switch: the most probable mode (``"argmax"``, default) or one drawn from the
             switch's probabilities (``"sample"``), as :class:`LawPolicyController`.
+        seed: the seed of the drawn modes (``switch="sample"``).
     """
 
     def __init__(self, checkpoint, period: float | None = None, switch: str = "argmax",
