@@ -45,10 +45,11 @@ def _previous_output(folder: Path) -> Path:
     return folder
 
 
-def _start(*args) -> subprocess.Popen:
+def _start(*args, new_session: bool = False) -> subprocess.Popen:
     return subprocess.Popen([*CLI, *map(str, args)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True,
-                            env=dict(os.environ, PYTHONUNBUFFERED="1"))
+                            env=dict(os.environ, PYTHONUNBUFFERED="1"),
+                            start_new_session=new_session)
 
 
 def _wait_for(condition, timeout: float = 90.0):
@@ -85,6 +86,24 @@ def test_training_stops_promptly(tmp_path, signals, code):
     _wait_for(lambda: len(_children(process.pid)) >= 2)     # the worker pool is training
     time.sleep(1.0)
     _stopped_cleanly(process, out, signals, code, workers=_children(process.pid))
+
+
+def test_a_hang_up_of_the_whole_process_group_stops_training_cleanly(tmp_path):
+    """SIGHUP to every process of the group (a closed terminal): the clean message, and no
+    traceback from multiprocessing's resource tracker (which SIGHUP used to kill)."""
+    out = _previous_output(tmp_path / "run")
+    process = _start("pendulum", "--quick", "--out", out, "--no-progress", new_session=True)
+    _wait_for(lambda: len(_children(process.pid)) >= 2)
+    time.sleep(1.0)
+    workers = _children(process.pid)
+    os.killpg(process.pid, signal.SIGHUP)
+    _, stderr = process.communicate(timeout=30)
+    assert process.returncode == 129, stderr
+    assert "previous output is unchanged" in stderr, stderr
+    assert "Traceback" not in stderr and "KeyError" not in stderr, stderr
+    assert (out / "report.md").read_text() == "the previous good run"
+    time.sleep(1.0)
+    assert not [w for w in workers if _alive(w)], "worker processes outlived the command"
 
 
 def test_analysis_stops_on_sighup(quick_pendulum_run, tmp_path):

@@ -133,11 +133,27 @@ _SHARED_POOL: contextvars.ContextVar = contextvars.ContextVar("sdn_drake_worker_
                                                              default=None)
 
 
+def _start_resource_tracker():
+    """Starts multiprocessing's resource tracker (if it is not running) with SIGHUP ignored.
+    It ignores SIGINT and SIGTERM itself but not SIGHUP: a hang-up of the process group
+    killed it, and the tracker relaunched in its place printed a KeyError traceback for every
+    semaphore the pool then released. An ignored signal stays ignored across the exec."""
+    if threading.current_thread() is not threading.main_thread():
+        return                                   # (signal handlers: main thread only)
+    from multiprocessing import resource_tracker
+    previous = signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    try:
+        resource_tracker.ensure_running()
+    finally:
+        signal.signal(signal.SIGHUP, previous)
+
+
 def _new_pool(execution: ExecutionConfig) -> ProcessPoolExecutor:
     # A worker importing an unguarded script would run the script's sdn-drake calls again:
     # stop there (Python's own check in multiprocessing reads the same private flag).
     if getattr(multiprocessing.current_process(), "_inheriting", False):
         raise RuntimeError(_IMPORTED_BY_WORKER)
+    _start_resource_tracker()
     return ProcessPoolExecutor(max_workers=execution.workers,
                                mp_context=multiprocessing.get_context("spawn"),
                                initializer=_init_worker, initargs=(os.getpid(),))
