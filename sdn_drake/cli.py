@@ -17,11 +17,12 @@ from sdn_drake.checks import SEED_LIMIT, TrainingDiverged
 from sdn_drake.config import ConfigError, dump_config, load_config, overlay_changes
 from sdn_drake.demonstrations import DemonstrationError
 from sdn_drake.diagrams.plant import PlantModelError
+from sdn_drake.families import StartError
 from sdn_drake.files import OutputFolderError
 from sdn_drake.tasks.execution import ExecutionConfig
 
 USER_ERRORS = (CheckpointError, ConfigError, DemonstrationError, OutputFolderError,
-               PlantModelError, TrainingDiverged)
+               PlantModelError, StartError, TrainingDiverged)
 
 
 class Interrupted(BaseException):

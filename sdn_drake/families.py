@@ -18,6 +18,12 @@ from sdn_drake.config import config_from_dict, config_from_yaml, read_config_tex
 from sdn_drake.laws import PidLawFamily
 from sdn_drake.linear_laws import LAW_KIND, LinearLawFamily
 
+
+class StartError(ValueError):
+    """A family whose laws no label-free start can give from these demonstrations (see
+    :mod:`sdn_drake.models.initialisation`); here, without torch, so that the command line
+    can name it as a user error."""
+
 LawFamily = PidLawFamily | LinearLawFamily
 FAMILY_HELP = ("a law family as YAML: PidLawFamily fields (a PID law per joint), or "
                "'law: linear' and LinearLawFamily fields (a law linear in its weights over "

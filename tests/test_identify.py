@@ -260,6 +260,15 @@ def test_cli_errors_are_one_line_with_exit_2(tmp_path, capsys):
         code = main(["identify", str(csv), "--out", str(tmp_path / "o"), *extra])
         err = capsys.readouterr().err
         assert code == 2 and message in err and err.count("\n") == 1, err
+    # a family no label-free start can serve (a StartError) is a user error too
+    (tmp_path / "moving.csv").write_text("q0,v0,u0,episode\n0,0,1,0\n1,0,2,0\n")
+    (tmp_path / "no_start.yaml").write_text("num_joints: 1\nlearned: [reference]\n"
+                                            "fixed: {kp: [0.0]}\n")
+    code = main(["identify", str(tmp_path / "moving.csv"), "--family",
+                 str(tmp_path / "no_start.yaml"), "--period", "0.05", "--out",
+                 str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2 and "kp fixed at 0" in err and err.count("\n") == 1, err
     family.write_text("num_joints: 1\nlearned: [kp, kd]\n")
     code = main(["identify", str(csv), "--family", str(family), "--out", str(tmp_path / "o"),
                  "--plant", str(tmp_path / "robot.urdf")])

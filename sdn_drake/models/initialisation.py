@@ -28,6 +28,7 @@ import math
 import torch
 
 from sdn_drake.checks import at_least, one_of, positive, require
+from sdn_drake.families import StartError
 from sdn_drake.features import state_features
 from sdn_drake.laws import PidLawFamily, wrap_angle
 from sdn_drake.linear_laws import LinearLawFamily, PFL_BIAS, PFL_PREFIX, law_mean
@@ -44,10 +45,6 @@ STRATEGY_TEXT = {
     "random": "random gains and references at demonstrated positions (init: random)",
 }
 """What each start does, in words (the reports')."""
-
-
-class StartError(ValueError):
-    """A label-free start that cannot give K laws from these demonstrations."""
 
 
 def check_settings(settings):

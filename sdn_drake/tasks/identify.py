@@ -25,17 +25,17 @@ from sdn_drake.analysis.plant_modes import analyse_plant_modes
 from sdn_drake.config import config_to_dict
 from sdn_drake.demonstrations import DemonstrationError, Demonstrations
 from sdn_drake.diagrams.plant import load_plant
-from sdn_drake.plant_terms import joint_units
-from sdn_drake.evaluation import mode_agreement
+from sdn_drake.evaluation import best_mode_matching, mode_agreement
 from sdn_drake.features import StateEncoderSpec
 from sdn_drake.files import atomic_output_dir, write_json, write_text
-from sdn_drake.evaluation import best_mode_matching
 from sdn_drake.laws import PARAMETER_NAMES, PidLawFamily
 from sdn_drake.linear_laws import LinearLawFamily, term_units
 from sdn_drake.models.initialisation import STRATEGY_TEXT, applicable_strategy
 from sdn_drake.models.selection import (MODES_FIELD, ModeSelection, ModeSelectionConfig,
                                         checked_mode_count, fit_final, select_num_modes)
+from sdn_drake.model_files import PlantModelError
 from sdn_drake.models.training import SdnConfig
+from sdn_drake.plant_terms import joint_units
 from sdn_drake.policy import Policy
 from sdn_drake.tasks import figures, reports
 from sdn_drake.tasks.common import provenance
@@ -229,13 +229,13 @@ def check_sample_period(demos: Demonstrations, family):
 
 
 def with_plant(family, plant):
-    """A linear family with ``plant`` as its model where the family names none (ValueError
-    where it names another); a PID family unchanged."""
+    """A linear family with ``plant`` as its model where the family names none
+    (PlantModelError where it names another); a PID family unchanged."""
     if not isinstance(family, LinearLawFamily) or plant is None:
         return family
     if family.plant and family.plant != str(plant):
-        raise ValueError(f"the law family's plant is {family.plant} but --plant is {plant}; "
-                         "give one of them")
+        raise PlantModelError(f"the law family's plant is {family.plant} but --plant is "
+                              f"{plant}; give one of them")
     return family if family.plant else dataclasses.replace(family, plant=str(plant))
 
 
