@@ -6,9 +6,10 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-test
+RL_STAMP := $(VENV)/.installed-rl
 OUT ?= out/pendulum
 
-.PHONY: demo test docs bench bench-ray inspection suitcase sweep notebooks install install-test clean
+.PHONY: demo test docs bench bench-ray inspection suitcase sweep options notebooks install install-test install-rl clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -28,12 +29,18 @@ $(TEST_STAMP): $(STAMP)
 	      "chromium-driver (tests/test_browser.py fails without them)" >&2; \
 	  fi; \
 	fi
-	@# The ray extra too: tests/test_ray.py runs a local Ray cluster (about a minute); and
-	@# the docs extra: the suite builds the documentation site.
-	$(PY) -m pip install --quiet -c constraints.txt -e ".[test,ray,docs]"
+	@# The ray extra too: tests/test_ray.py runs a local Ray cluster (about a minute); the
+	@# docs extra: the suite builds the documentation site; and the rl extra: the options tests.
+	$(PY) -m pip install --quiet -c constraints.txt -e ".[test,ray,docs,rl]"
 	touch $(TEST_STAMP)
 
+$(RL_STAMP): $(STAMP)
+	$(PY) -m pip install --quiet -c constraints.txt -e ".[rl]"
+	touch $(RL_STAMP)
+
 install: $(STAMP)
+
+install-rl: $(RL_STAMP)
 
 install-test: $(TEST_STAMP)
 
@@ -51,6 +58,15 @@ suitcase: $(STAMP)
 
 sweep: $(STAMP)
 	$(VENV)/bin/sdn-drake sweep inspection --out out/sweep
+
+# The identified modes re-used as options (docs/options.md): each task's checkpoint comes from
+# its pipeline's output (made first when missing).
+options: $(RL_STAMP)
+	test -f out/pendulum/sdn.npz || $(MAKE) demo
+	test -f out/inspection/sdn.npz || $(MAKE) inspection
+	$(VENV)/bin/sdn-drake options pendulum --checkpoint out/pendulum/sdn.npz --out out/options_pendulum
+	$(VENV)/bin/sdn-drake options inspection --checkpoint out/inspection/sdn.npz \
+	  --out out/options_inspection
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_pendulum.py

@@ -15,6 +15,7 @@ nav:
       - The PR2-style arm: inspection.md
       - The suitcase: suitcase.md
   - Identify your own controller: identify.md
+  - Re-using the modes as options: options.md
   - Using a learned controller: using.md
   - Commands and config files: commands.md
   - Speed: speed.md

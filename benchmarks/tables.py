@@ -6,8 +6,9 @@ else. Two kinds of stored result:
 
 - a benchmark's ``results.json`` (``identify_systems``: its rows, and the command, machine and
   versions that made them), formatted by the benchmark's own ``table``;
-- a task's ``metrics.json`` (``pendulum``, ``inspection``, ``suitcase``) with the command and
-  machine that made it, stored by ``tables.py store NAME RUN/metrics.json --command "..."``.
+- a task's ``metrics.json`` (``pendulum``, ``inspection``, ``suitcase``, and the ``options``
+  table's ``options_pendulum`` and ``options_inspection``) with the command and machine that
+  made it, stored by ``tables.py store NAME RUN/metrics.json --command "..."``.
 
 After a run, store it and rewrite the tables:
 
@@ -22,6 +23,8 @@ import json
 import re
 import sys
 from pathlib import Path
+
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import identify_systems  # noqa: E402
@@ -94,6 +97,35 @@ def suitcase_table(metrics: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def options_table(stored: dict) -> tuple[str, dict]:
+    """The options runs of both tasks (``options_pendulum``, ``options_inspection``): each
+    method's mean evaluation return, and the target's verdict."""
+    lines = ["| task | options scheduler | raw-action learner | zero-shot switch | planner | "
+             "target (90 % of the best in a tenth of the raw learner's steps) |",
+             "|---|---|---|---|---|---|"]
+    made = None
+    for task in ("pendulum", "inspection"):
+        run = json.loads((RESULTS / f"options_{task}.json").read_text(encoding="utf-8"))
+        m, made = run["metrics"], made or {**run["metrics"]["provenance"],
+                                           "command": run["command"], "machine": run["machine"]}
+        c = m["comparison"]
+
+        def learner(role):
+            final = np.mean([r["curve"][-1]["return"] for r in m["learners"][role]])
+            first = m["learners"][role][0]
+            return (f"{final:.2f} ({first['algorithm'].upper()}, {m['config'][role]['steps']} "
+                    f"steps, {len(m['learners'][role])} seeds)")
+        planner = m["fixed"].get("planner")
+        lines.append(f"| {task} | {learner('scheduler')} | {learner('raw')} | "
+                     f"{m['fixed']['zero_shot']['mean']:.2f} | "
+                     f"{'–' if planner is None else format(planner['mean'], '.2f')} | "
+                     f"{c['verdict']['steps']} |")
+    lines += ["", "Mean return on the same evaluation episodes (the learners after training, "
+              "the mean over seeds); the target read off the seed-averaged learning curves, "
+              "counted in environment steps."]
+    return "\n".join(lines) + "\n", made
+
+
 def _task(formatter):
     def table(stored: dict):
         made = {**stored["metrics"]["provenance"], "command": stored["command"],
@@ -105,7 +137,7 @@ def _task(formatter):
 TABLES = {"identify_systems": lambda stored: (identify_systems.table(stored["rows"]),
                                               stored["provenance"]),
           "pendulum": _task(pendulum_table), "inspection": _task(inspection_table),
-          "suitcase": _task(suitcase_table)}
+          "suitcase": _task(suitcase_table), "options": options_table}
 """Each generated table's name: (its table, what made it) from the stored result."""
 
 
@@ -116,8 +148,11 @@ def block(name: str) -> re.Pattern:
 
 def generated(name: str) -> str:
     """The table NAME from ``docs/results/NAME.json``, with a line saying what made it."""
-    stored = json.loads((RESULTS / f"{name}.json").read_text(encoding="utf-8"))
-    table, made = TABLES[name](stored)
+    if name == "options":           # two stored runs, read by the formatter
+        table, made = options_table({})
+    else:
+        stored = json.loads((RESULTS / f"{name}.json").read_text(encoding="utf-8"))
+        table, made = TABLES[name](stored)
     return (table + f"\n`{made['command']}` on {made['machine']}, sdn-drake "
             f"{made['sdn_drake']} (commit {made['commit'][:10]}), drake {made['drake']}, "
             f"torch {made['torch']}.\n")
@@ -144,7 +179,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="action")
     s = sub.add_parser("store", help="store a task run's metrics.json under docs/results")
-    s.add_argument("name", choices=[n for n in TABLES if n != "identify_systems"])
+    s.add_argument("name", choices=[n for n in TABLES if n not in ("identify_systems",
+                                                                    "options")]
+                   + ["options_pendulum", "options_inspection"])
     s.add_argument("metrics", type=Path)
     s.add_argument("--command", required=True, help="the command that made the run")
     args = parser.parse_args(argv)

@@ -152,6 +152,16 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--restarts", type=_positive_int, default=None,
                    help="final fits, the one of lowest NLL kept (default 5; 2 with --quick)")
     _settings_options(i, "defaults, --config and the options")
+    o = sub.add_parser("options", help="re-use an SDN's modes as options on a task no "
+                       "demonstration shows: a learned scheduler beside a raw-action learner "
+                       "(needs `pip install 'sdn-drake[rl]'`)")
+    o.add_argument("task", choices=["pendulum", "inspection"],
+                   help="pendulum: swing up with 1.5 N·m; inspection: visit the components in a "
+                   "new order")
+    o.add_argument("--checkpoint", type=Path, default=None,
+                   help="the SDN checkpoint whose modes are the options (the pendulum's or the "
+                   "inspection's sdn.npz); required")
+    _settings_options(o, "defaults, --config and the options below")
     a = sub.add_parser("analyse", help="per-mode stability analysis of an SDN checkpoint: of "
                        "the pendulum family, or with --plant of any family on any plant")
     a.add_argument("checkpoint", type=Path, help="an SDN checkpoint (.npz)")
@@ -228,6 +238,40 @@ def _identify(args):
     print(f"{result.num_modes} modes; report: {args.out / 'report.md'}")
 
 
+def _options(args):
+    try:
+        from sdn_drake.tasks.options import CONFIGS, run_options_pipeline
+    except ImportError as err:
+        raise ConfigError(f"needs the rl extra (gymnasium, stable-baselines3): pip install "
+                          f"'sdn-drake[rl]' ({err})") from None
+    config_class = CONFIGS[args.task]
+    config = _settings(config_class, args)
+    if args.seed is not None:
+        config.seed = args.seed
+    try:
+        config.check()
+    except ValueError as err:
+        raise ConfigError(f"--seed/--config: {err}") from err
+    _execution(args, config.execution)
+    if args.print_config:
+        print(dump_config(config), end="")
+        return
+    if args.checkpoint is None:
+        raise ConfigError("options needs --checkpoint CKPT.npz (an SDN of the task; only "
+                          "--print-config runs without it)")
+    if args.out is None:
+        raise OutputFolderError("--out is required (the output folder)")
+    metrics = run_options_pipeline(args.task, args.checkpoint, args.out, config,
+                                   progress=not args.no_progress, force=args.force,
+                                   inputs=[args.config] if args.config else [])
+    comparison = metrics["comparison"]
+    print("best mean return: " + ", ".join(
+        [f"{name} {scores['mean']:.2f}" for name, scores in metrics["fixed"].items()]
+        + [f"{role} {comparison[role + '_best']:.2f}" for role in ("scheduler", "raw")]))
+    print(f"target (steps): {comparison['verdict']['steps']}")
+    print(f"report: {args.out / 'report.md'}")
+
+
 def _configure_logging(verbosity: int):
     level = (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbosity, 2)]
     logging.basicConfig(level=level, format="%(levelname)s:%(name)s:%(message)s")
@@ -265,6 +309,8 @@ def _run(args) -> int:
         print(f"report: {args.out / 'report.md'}")
     elif args.command == "identify":
         _identify(args)
+    elif args.command == "options":
+        _options(args)
     elif args.command == "sweep":
         from sdn_drake.tasks.sweep import run_inspection_sweep
 

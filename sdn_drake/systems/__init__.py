@@ -7,6 +7,7 @@ from sdn_drake.systems.continuous import ContinuousLawController
 from sdn_drake.systems.inspection_teacher import InspectionTeacher
 from sdn_drake.systems.kinesthetic import (DemonstrationNoise, DemonstrationPlan,
                                            KinestheticDemonstrator, sample_plan)
+from sdn_drake.systems.options import OptionLawController
 from sdn_drake.systems.learned import (LawPolicyController, PolicyController, SdnController,
                                        SwitchPerceptron, as_policy, controller_for)
 from sdn_drake.systems.sampled_law_controller import FixedLawController, SampledLawController
@@ -22,4 +23,4 @@ __all__ = ["InspectionTeacher", "SwitchedLawTeacher", "SampledLawController",
            "EnergyTeacherGains", "teacher_mode", "MODE_COLOURS", "PUMP", "SPIN", "BALANCE",
            "MODE_NAMES", "KinestheticDemonstrator", "DemonstrationPlan", "DemonstrationNoise",
            "sample_plan", "OracleSwitchController", "ContinuousLawController",
-           "CartPoleSwingUpBalance", "SampledSystemController"]
+           "CartPoleSwingUpBalance", "SampledSystemController", "OptionLawController"]

@@ -16,7 +16,16 @@ def stage_times(timings: dict) -> str:
                      for name, seconds in timings.items())
 
 
-def _footer(m: dict) -> str:
+def markdown_table(header: list[str], rows: list[list]) -> str:
+    """A Markdown table: one header row, then ``rows`` (cells as text; ``|`` in a cell is
+    escaped)."""
+    def line(cells):
+        return "| " + " | ".join(str(c).replace("|", "\\|") for c in cells) + " |"
+    return "\n".join([line(header), "|" + "---|" * len(header)] + [line(r) for r in rows])
+
+
+def footer(m: dict) -> str:
+    """The provenance line that ends every report (``m["provenance"]``)."""
     p = m["provenance"]
     return ("\n---\n\nMade by sdn-drake " + f"{p['sdn_drake']} (commit {p['commit'] or 'unknown'}) "
             f"with drake {p['drake']}, torch {p['torch']}, numpy {p['numpy']}, Python "
@@ -165,7 +174,7 @@ def pendulum_report(result, config) -> str:
     if config.is_smoke_test():
         lines[2:2] = ["**Quick settings**: a smoke test of every stage. These settings are too small "
                       "to identify the laws; read the numbers below as such.", ""]
-    return "\n".join(lines) + _footer(m)
+    return "\n".join(lines) + footer(m)
 
 
 def mixture_of_experts_lines(m: dict, config) -> list[str]:
@@ -251,7 +260,7 @@ def inspection_report(result, config) -> str:
               "first tour and of the arm driven by the SDN from the camera, with the active "
               "goal drawn; `report.html`: this report with the figures inline.", "",
               "## Time", "", stage_times(m["timings"]), ""]
-    return "\n".join(lines) + _footer(m)
+    return "\n".join(lines) + footer(m)
 
 
 SUITCASE_TARGETS = {"restart_spread_deg": 2.0, "sdn_successes": 9}
@@ -478,7 +487,7 @@ def suitcase_report(result, config) -> str:
               "and for the SDN's closed loop.",
               "- `switching_sequence.png`: SDN switch probabilities and MDN mixture weights "
               "along the first demonstration, with the demonstrator's phase.", ""]
-    return "\n".join(lines) + _footer(m)
+    return "\n".join(lines) + footer(m)
 
 
 def stability_report(result: dict) -> str:
