@@ -47,8 +47,9 @@ install-test: $(TEST_STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/sdn-drake pendulum --out $(OUT)
 
+# Two test processes (pytest-xdist), each test module on one of them (tests/conftest.py).
 test: $(TEST_STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2 --dist loadgroup
 
 inspection: $(STAMP)
 	$(VENV)/bin/sdn-drake inspection --out out/inspection

@@ -2,10 +2,14 @@
 Policy inputs, Drake systems, CLI output folders and errors), each asserting the exact error
 type and that the message names the file, field or port."""
 
+import contextlib
+import dataclasses
+import io
 import json
 import math
 import os
 import re
+import signal
 import subprocess
 import sys
 import zipfile
@@ -16,6 +20,7 @@ import pytest
 
 import sdn_drake
 from sdn_drake.checkpoint import CheckpointError, read_checkpoint
+from sdn_drake.cli import main
 from sdn_drake.demonstrations import DemonstrationError, Demonstrations
 from sdn_drake.files import MARKER, OutputFolderError, atomic_output_dir, remove_stale_partials
 from sdn_drake.models.io import save_model
@@ -24,7 +29,6 @@ from sdn_drake.features import StateEncoderSpec
 from sdn_drake.pendulum import GYM_PENDULUM
 from sdn_drake.systems import PendulumEnergyTeacher, SdnController
 
-CLI = [sys.executable, "-m", "sdn_drake"]
 
 
 @pytest.fixture(scope="module")
@@ -185,9 +189,32 @@ def test_drake_systems_refuse_non_finite_states_naming_the_port(checkpoint, make
 
 
 # ------------------------------------------------------------------ CLI and output folders
-def _cli(*args, cwd=None):
-    return subprocess.run([*CLI, *map(str, args)], capture_output=True, text=True, cwd=cwd,
-                          timeout=120, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+@dataclasses.dataclass
+class _Run:
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+def _cli(*args, cwd=None) -> _Run:
+    """``sdn-drake ARGS`` run in this process (from ``cwd``): its exit status and what it
+    printed. (The command's own signal handlers are put back afterwards; the command as a
+    process of its own is tests/test_signals.py's.)"""
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    out, err, here = io.StringIO(), io.StringIO(), os.getcwd()
+    try:
+        if cwd is not None:
+            os.chdir(cwd)
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main([str(a) for a in args])
+            except SystemExit as exit_:            # argparse's own errors
+                code = exit_.code
+    finally:
+        os.chdir(here)
+        for s, handler in handlers.items():
+            signal.signal(s, handler)
+    return _Run(code, out.getvalue(), err.getvalue())
 
 
 def _one_line_error(result, *fragments):

@@ -1,11 +1,28 @@
 import json
+import os
+import shutil
 from importlib.metadata import version
+from pathlib import Path
 
 import pytest
 
 import sdn_drake
+from sdn_drake.tasks import pendulum
 from sdn_drake.tasks.execution import ExecutionConfig
 from sdn_drake.tasks.pendulum import PendulumPipelineConfig, run_pendulum_pipeline
+
+FIRST_STABILITY = "SDN_DRAKE_TEST_FIRST_STABILITY"
+
+
+def _first_runs_stability(checkpoint: str, out_dir: str, config):
+    """Stands in for the pipeline's stability job in a second run (the job runs in a worker,
+    which imports this module by name): the first run's analysis, copied from the folder named
+    by the environment variable FIRST_STABILITY. The analysis is a function of the chosen
+    checkpoint alone (tests/test_analysis.py and test_saturated_certificate.py check it);
+    what a second run has to show is what the seed decides."""
+    source = Path(os.environ[FIRST_STABILITY])
+    shutil.copytree(source, out_dir, dirs_exist_ok=True)
+    return "stability", json.loads((source / "stability.json").read_text())
 
 
 def test_quick_pipeline_writes_its_report(quick_pendulum_run):
@@ -34,8 +51,13 @@ def test_quick_pipeline_writes_its_report(quick_pendulum_run):
 
 
 @pytest.mark.slow
-def test_same_seed_gives_identical_metrics(quick_pendulum_run, tmp_path):
-    _, first = quick_pendulum_run
+def test_same_seed_gives_identical_metrics(quick_pendulum_run, tmp_path, monkeypatch):
+    """The same seed gives the same recording, restarts, choice and closed-loop rewards, with
+    two workers as with one (the stability analysis of the chosen checkpoint is the first
+    run's: it is not among what the seed decides, and it is most of a quick run's time)."""
+    out, first = quick_pendulum_run
+    monkeypatch.setattr(pendulum, "_stability_job", _first_runs_stability)
+    monkeypatch.setenv(FIRST_STABILITY, str(out / "stability"))
     second = run_pendulum_pipeline(
         tmp_path / "again", PendulumPipelineConfig.quick(execution=ExecutionConfig(workers=2)),
         progress=False)

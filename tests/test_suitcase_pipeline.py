@@ -90,11 +90,36 @@ def test_the_report_and_figure_give_each_k_its_standard_error(tmp_path):
     assert (tmp_path / "curve.png").stat().st_size > 0
 
 
-def test_auto_modes_choose_k_before_training_and_report_the_curve(tmp_path):
-    out = tmp_path / "run"
-    config = SuitcasePipelineConfig.quick(modes="auto", selection=TINY_SEARCH, trials=1,
-                                          duration=0.5, execution=ExecutionConfig(workers=1))
-    result = run_suitcase_pipeline(out, config, progress=False)
+@pytest.fixture(scope="module")
+def searched_sampled_corrected_run(tmp_path_factory):
+    """One run that exercises what the quick run does not: K chosen in closed loop, modes
+    drawn from the switch, a round of kinesthetic corrections on the recorded commands, two
+    restarts. Its jobs run in this process, so that a spy sees every controller the pipeline
+    builds from a checkpoint: ``built`` holds (checkpoint name, switch rule, seed)."""
+    built = []
+
+    def spy(checkpoint, period=None, switch="argmax", seed=0):
+        if not isinstance(checkpoint, Policy):    # (the lid probe renders; it drives nothing)
+            built.append((Path(checkpoint).name, switch, seed))
+        return controller_for(checkpoint, period, switch, seed)
+
+    config = SuitcasePipelineConfig.quick(
+        seed=2, num_seeds=2, modes="auto", selection=TINY_SEARCH, trials=1, duration=0.5,
+        switch="sample", corrections=CorrectionConfig(rounds=1, postures=2),
+        action_source="command", execution=ExecutionConfig(workers=1))
+    out = tmp_path_factory.mktemp("suitcase_search") / "run"
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(suitcase, "controller_for", spy)
+        patch.setattr(suitcase, "run_jobs", lambda function, jobs, *_, **__: (
+            function(*job) for job in jobs))
+        result = run_suitcase_pipeline(out, config, progress=False)
+    return out, result, config, built
+
+
+@pytest.mark.slow
+def test_auto_modes_choose_k_before_training_and_report_the_curve(
+        searched_sampled_corrected_run):
+    out, result, config, _ = searched_sampled_corrected_run
     metrics = json.loads((out / "metrics.json").read_text())
     selection = metrics["selection"]
     assert [c["num_modes"] for c in selection["curve"]] == [1, 2]
@@ -122,25 +147,11 @@ def test_auto_modes_choose_k_before_training_and_report_the_curve(tmp_path):
 
 
 @pytest.mark.slow
-def test_the_switch_rule_reaches_every_closed_loop(tmp_path, monkeypatch):
+def test_the_switch_rule_reaches_every_closed_loop(searched_sampled_corrected_run):
     """The switch rule reaches every SDN controller the pipeline builds from a checkpoint:
     choosing K, choosing the restart, the corrections and the trials; the MDN keeps its most
-    probable component (the jobs run in this process here, so that a spy sees them)."""
-    built = []
-
-    def spy(checkpoint, period=None, switch="argmax", seed=0):
-        if not isinstance(checkpoint, Policy):    # (the lid probe renders; it drives nothing)
-            built.append((Path(checkpoint).name, switch, seed))
-        return controller_for(checkpoint, period, switch, seed)
-
-    monkeypatch.setattr(suitcase, "controller_for", spy)
-    monkeypatch.setattr(suitcase, "run_jobs", lambda function, jobs, *_, **__: (
-        function(*job) for job in jobs))
-    config = SuitcasePipelineConfig.quick(
-        seed=2, num_seeds=2, modes="auto", selection=TINY_SEARCH, trials=1, duration=0.5,
-        switch="sample", corrections=CorrectionConfig(rounds=1, postures=1),
-        execution=ExecutionConfig(workers=1))
-    result = run_suitcase_pipeline(tmp_path / "run", config, progress=False)
+    probable component."""
+    out, result, _, built = searched_sampled_corrected_run
     chosen = [r.seed for r in result.sdn_seeds if r.chosen][0]
     other = [r.seed for r in result.sdn_seeds if not r.chosen][0]
     sdn = {(name, seed) for name, rule, seed in built if name not in ("cnn.npz", "mdn.npz")}
@@ -152,7 +163,7 @@ def test_the_switch_rule_reaches_every_closed_loop(tmp_path, monkeypatch):
     assert any(name.startswith("sdn_seed") and seed == corrections for name, seed in sdn)
     assert {seed for _, seed in sdn} == {2, trials, corrections}, sdn
     assert {rule for name, rule, _ in built if name == "mdn.npz"} == {"argmax"}
-    assert "`switch: sample`" in (tmp_path / "run" / "report.md").read_text()
+    assert "`switch: sample`" in (out / "report.md").read_text()
 
 
 @pytest.mark.slow
@@ -172,16 +183,13 @@ def test_each_closed_loop_episode_draws_on_its_own_stream(quick_suitcase_run):
 
 
 @pytest.mark.slow
-def test_corrections_add_the_openings_the_hand_demonstrates_where_the_sdn_fails(tmp_path):
-    out = tmp_path / "run"
-    config = SuitcasePipelineConfig.quick(corrections=CorrectionConfig(rounds=1, postures=2),
-                                          action_source="command",
-                                          execution=ExecutionConfig(workers=1))
-    result = run_suitcase_pipeline(out, config, progress=False)
+def test_corrections_add_the_openings_the_hand_demonstrates_where_the_sdn_fails(
+        searched_sampled_corrected_run):
+    out, result, _, _ = searched_sampled_corrected_run
     metrics = json.loads((out / "metrics.json").read_text())
     [round_one] = metrics["corrections"]
     assert round_one["postures"] == 2 and round_one["round"] == 1
-    # quick: 2 s are too short to open the lid, so the hand corrects every posture
+    # 0.5 s are too short to open the lid, so the hand corrects every posture
     assert round_one["sdn_successes"] == 0 and round_one["corrections"] == 2
     kept = round_one["kept"]
     assert 0 <= kept <= 2 and metrics["data"]["correction_episodes"] == kept
