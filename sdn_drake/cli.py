@@ -207,20 +207,29 @@ def _pipeline_config(config_class, args):
     return config
 
 
+def _command_config(config_class, args, options: tuple[str, ...], source: str):
+    """The config from --config (or the defaults) and --quick, then the command's ``options``
+    (each the config field of the same name) and the execution options, checked; an error
+    names ``source`` (where a wrong value can come from)."""
+    config = _settings(config_class, args)
+    for option in options:
+        if getattr(args, option) is not None:
+            setattr(config, option, getattr(args, option))
+    try:
+        config.check()
+    except ValueError as err:
+        raise ConfigError(f"{source}: {err}") from err
+    _execution(args, config.execution)
+    return config
+
+
 def _identify(args):
     from sdn_drake.demonstrations import read_demonstrations
     from sdn_drake.families import load_family
     from sdn_drake.tasks.identify import IdentifyConfig, run_identify
 
-    config = _settings(IdentifyConfig, args)
-    for option, name in (("seed", "seed"), ("restarts", "restarts"), ("modes", "modes")):
-        if getattr(args, option) is not None:
-            setattr(config, name, getattr(args, option))
-    try:
-        config.check()
-    except ValueError as err:
-        raise ConfigError(f"--modes/--config: {err}") from err
-    _execution(args, config.execution)
+    config = _command_config(IdentifyConfig, args, ("seed", "restarts", "modes"),
+                             "--modes/--config")
     if args.print_config:
         print(dump_config(config), end="")
         return
@@ -244,15 +253,7 @@ def _options(args):
     except ImportError as err:
         raise ConfigError(f"needs the rl extra (gymnasium, stable-baselines3): pip install "
                           f"'sdn-drake[rl]' ({err})") from None
-    config_class = CONFIGS[args.task]
-    config = _settings(config_class, args)
-    if args.seed is not None:
-        config.seed = args.seed
-    try:
-        config.check()
-    except ValueError as err:
-        raise ConfigError(f"--seed/--config: {err}") from err
-    _execution(args, config.execution)
+    config = _command_config(CONFIGS[args.task], args, ("seed",), "--seed/--config")
     if args.print_config:
         print(dump_config(config), end="")
         return
