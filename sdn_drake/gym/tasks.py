@@ -51,11 +51,6 @@ class PendulumSwingUpTask(Checked):
     num_positions = 1
     control_period = GYM_PENDULUM.control_period
     observation_size = 3
-    max_return_per_step = 1.0
-
-    @property
-    def episode_seconds(self) -> float:
-        return self.episode_steps * self.control_period
 
     def start(self, rng: np.random.Generator) -> np.ndarray:
         """A start state [θ (from hanging), θ̇] drawn from the task's distribution."""
@@ -111,7 +106,6 @@ class InspectionOrderTask(Checked):
 
     name = "inspection"
     num_positions = 8
-    max_return_per_step = None
 
     @property
     def spec(self):
