@@ -95,8 +95,10 @@ def main(argv=None) -> int:
                          | {"setting": setting}), flush=True)
     if args.out is not None:
         args.out.write_text(json.dumps(rows, indent=2))
-    print(f"level {level:.2f}; best setting by first reach: "
-          f"{min(rows, key=lambda r: r['first_reaching_steps'] or np.inf)['learner']}")
+    reached = [r for r in rows if r["first_reaching_steps"] is not None]
+    first = min(reached, key=lambda r: r["first_reaching_steps"]) if reached else None
+    print(f"level {level:.2f}; " + (f"first to reach it: {first['learner']}" if first
+                                    else "no setting reached it"))
     return 0
 
 

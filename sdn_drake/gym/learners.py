@@ -161,11 +161,13 @@ def train(make_env, config: LearnerConfig, seed: int, episodes: int,
     def act(observation, _env):
         return model.predict(observation, deterministic=True)[0]
 
-    curve, start, steps = [], time.perf_counter(), 0
-    while steps < config.steps:
-        chunk = min(config.evaluate_every, config.steps - steps)
-        model.learn(chunk, reset_num_timesteps=False)
-        steps += chunk
+    curve, start = [], time.perf_counter()
+    while model.num_timesteps < config.steps:
+        model.learn(min(config.evaluate_every, config.steps - model.num_timesteps),
+                    reset_num_timesteps=False)
+        # The steps the learner took (PPO collects whole rollouts of n_steps, so it can take
+        # more than it was asked for).
+        steps = model.num_timesteps
         score = float(evaluate(evaluation_env, act, episodes).mean())
         curve.append({"steps": steps, "periods": steps * hold, "return": score,
                       "seconds": time.perf_counter() - start})
