@@ -249,10 +249,13 @@ def _identify(args):
 
 def _options(args):
     try:
+        import stable_baselines3  # noqa: F401  (the learners import it in their workers)
+
         from sdn_drake.tasks.options import CONFIGS, run_options_pipeline
     except ImportError as err:
+        detail = "" if "sdn-drake[rl]" in str(err) else f" ({err})"
         raise ConfigError(f"needs the rl extra (gymnasium, stable-baselines3): pip install "
-                          f"'sdn-drake[rl]' ({err})") from None
+                          f"'sdn-drake[rl]'{detail}") from None
     config = _command_config(CONFIGS[args.task], args, ("seed",), "--seed/--config")
     if args.print_config:
         print(dump_config(config), end="")

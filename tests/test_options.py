@@ -211,3 +211,13 @@ def test_options_command_refuses_a_checkpoint_of_another_task(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
     assert main(["options", "pendulum", "--out", str(tmp_path / "o")]) == 2
     assert "--checkpoint" in capsys.readouterr().err
+
+
+def test_options_without_the_rl_extra_is_one_line_naming_it(tmp_path, capsys, monkeypatch):
+    import sys
+    monkeypatch.setitem(sys.modules, "stable_baselines3", None)     # as if not installed
+    assert main(["options", "pendulum", "--quick", "--checkpoint", str(PENDULUM_SDN),
+                 "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "needs the rl extra" in err and "pip install 'sdn-drake[rl]'" in err
+    assert len(err.strip().splitlines()) == 1 and not (tmp_path / "o").exists()
