@@ -80,7 +80,7 @@ def test_the_planner_visits_the_components_in_the_requested_order(arm_goal_sdn):
     from sdn_drake.tasks.options import goal_modes
     policy = sdn_drake.load(arm_goal_sdn)
     task = InspectionOrderTask(order=[3, 1, 4])
-    modes = goal_modes(policy, task)
+    modes = goal_modes(policy)
     assert modes == [4, 3, 2, 1, 0]                      # the goals were stored reversed
     env = inspection_env(task, "options", arm_goal_sdn)
     returns = evaluate(env, lambda o, e: modes[task.order[min(int(np.argmax(o[16:])), 2)]], 2)

@@ -35,13 +35,15 @@ RAW_ACCELERATION_LIMIT = 10.0
 demonstrated PD law commands between two goals (6 s⁻² × 1.5 rad)."""
 
 INSPECTION_ENV_ACCURACY = 1e-4
-"""The arm environment's integrator accuracy (RK3): the arm under inverse dynamics is a chain of
-double integrators, smooth enough that this keeps the tool within 1e-4 m of a tighter run."""
+"""The arm environment's integrator accuracy (RK3): under inverse dynamics the arm is a chain of
+double integrators driven by a law affine in the state, which RK3 follows closely; a planner
+episode's tool path came out the same at 1e-7."""
 
 
 PENDULUM_OPTIONS_HOLD = 5
 """Control periods (0.05 s each) an options decision holds by default on the pendulum: the
-checkpoint's own switch loses 3 of 187 return points held this long (and 58 held 10)."""
+checkpoint's own switch, held this long, keeps nearly all of its return (held 10 periods it
+loses about a third)."""
 
 INSPECTION_OPTIONS_HOLD = 20
 """Control periods (0.05 s each) an options decision holds by default on the arm (1 s; a move
@@ -289,6 +291,8 @@ def make_env(task, action: str = "options", checkpoint=None, hold: int | None = 
     """The environment of a task: ``pendulum_env`` for a PendulumSwingUpTask,
     ``inspection_env`` for an InspectionOrderTask (``camera`` only there)."""
     if isinstance(task, PendulumSwingUpTask):
+        if camera:
+            raise ValueError("camera=True: the pendulum environment has no camera")
         return pendulum_env(task, action, checkpoint, hold)
     if isinstance(task, InspectionOrderTask):
         return inspection_env(task, action, checkpoint, hold, camera)

@@ -40,7 +40,7 @@ class PendulumSwingUpTask(Checked):
 
     torque_limit: float = 1.5
     episode_steps: int = 200
-    start_speed_range: float = 1.0
+    start_speed_range: float = GYM_PENDULUM.start_speed_range
 
     def validate(self):
         positive(self, "torque_limit", unit="N·m")
@@ -54,7 +54,8 @@ class PendulumSwingUpTask(Checked):
 
     def start(self, rng: np.random.Generator) -> np.ndarray:
         """A start state [θ (from hanging), θ̇] drawn from the task's distribution."""
-        theta_up = rng.uniform(-math.pi, math.pi)
+        angle = GYM_PENDULUM.start_angle_range
+        theta_up = rng.uniform(-angle, angle)
         theta_dot = rng.uniform(-self.start_speed_range, self.start_speed_range)
         return np.array([theta_up + math.pi, theta_dot])
 

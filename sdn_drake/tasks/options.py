@@ -147,7 +147,7 @@ def check_environments(config: OptionsConfig, checkpoint: str) -> dict:
     return result
 
 
-def goal_modes(policy, task) -> list[int]:
+def goal_modes(policy) -> list[int]:
     """The SDN mode whose learned goal is nearest each component's goal posture (an
     assignment; scipy's linear_sum_assignment), component by component."""
     from scipy.optimize import linear_sum_assignment
@@ -179,7 +179,7 @@ def fixed_policies_stage(policy, config: OptionsConfig) -> dict:
         return policy.mode(env.render() if image else env.state())
     results = {"zero_shot": _scores(evaluate(zero_shot_env, switch, episodes))}
     if isinstance(task, InspectionOrderTask):
-        modes = goal_modes(policy, task)
+        modes = goal_modes(policy)
 
         def planner(observation, env):
             progress = min(int(np.argmax(observation[16:])), len(task.order) - 1)

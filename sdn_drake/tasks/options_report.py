@@ -8,6 +8,7 @@ import numpy as np
 from matplotlib import colormaps
 from matplotlib.figure import Figure
 
+from sdn_drake.tasks.options import TARGET_FRACTION
 from sdn_drake.tasks.reports import markdown_table
 
 ROLE_NAMES = {"scheduler": "options scheduler", "raw": "raw-action learner"}
@@ -52,7 +53,8 @@ def write_figures(out: Path, metrics: dict):
             ax.axhline(scores["mean"], color=FIXED_COLOURS[name], ls="--", lw=1.2,
                        label=FIXED_NAMES[name])
         ax.axhline(comparison["level"], color="black", ls=":", lw=1,
-                   label=f"target: 90 % of the best ({comparison['level']:.1f})")
+                   label=f"target: {TARGET_FRACTION:.0%} of the best "
+                   f"({comparison['level']:.1f})")
         ax.set_xscale("log")
         ax.set_xlabel(label + " (log)")
         ax.set_ylabel("mean evaluation return")
@@ -96,7 +98,7 @@ The options: $options_text
 
 ## The target
 
-The best mean return any method found is $best; the level is 90 % of it, $level. Where the
+The best mean return any method found is $best; the level is $fraction of it, $level. Where the
 seed-averaged curves first reach it: the options scheduler's $scheduler_reach; the
 raw-action learner's $raw_reach (its best: $raw_best).
 
@@ -163,7 +165,7 @@ def report(metrics: dict, policy) -> str:
         task_text=_task_text(metrics), episodes=config["evaluation_episodes"],
         check_env=", ".join(metrics["check_env"]), methods_table=methods,
         options_text=options_text, best=f"{comparison['best_return']:.2f}",
-        level=f"{comparison['level']:.2f}",
+        level=f"{comparison['level']:.2f}", fraction=f"{TARGET_FRACTION:.0%}",
         scheduler_reach=_reach_text(comparison["reach"]["scheduler"]),
         raw_reach=_reach_text(comparison["reach"]["raw"]),
         raw_best=f"{comparison['raw_best']:.2f}", verdict_table=verdicts,
