@@ -14,7 +14,7 @@ pytest.importorskip("stable_baselines3")
 import sdn_drake  # noqa: E402
 from sdn_drake.cli import main  # noqa: E402
 from sdn_drake.gym import (InspectionOrderTask, PendulumSwingUpTask,  # noqa: E402
-                           inspection_env, pendulum_env)
+                           inspection_env, make_env, pendulum_env)
 from sdn_drake.gym.learners import LearnerConfig, evaluate, train  # noqa: E402
 
 DATA = Path(__file__).parent / "data"
@@ -136,6 +136,10 @@ def test_environments_refuse_what_they_cannot_use():
         InspectionOrderTask(order=[0, 9])
     with pytest.raises(ValueError, match="torque_limit"):
         PendulumSwingUpTask(torque_limit=-1.0)
+    with pytest.raises(ValueError, match="hold must be 1 for sac"):
+        LearnerConfig("sac", hold=2)
+    with pytest.raises(ValueError, match="no camera"):
+        make_env(PendulumSwingUpTask(), "raw", camera=True)
 
 
 def test_the_reward_is_the_task_score_summed_over_the_held_periods():

@@ -33,8 +33,7 @@ class LearnerConfig(Checked):
         algorithm: "dqn" or "ppo" (a scheduler over the options) or "sac" (raw actions).
         steps: the training budget (environment steps).
         evaluate_every: environment steps between evaluations (the learning curve's points).
-        hold: control periods per options decision (ignored by "sac", which acts every
-            period).
+        hold: control periods per options decision (1 for "sac", which acts every period).
         learning_rate, gamma (the discount per environment step), learning_starts (steps
             before the first update), exploration_fraction, exploration_final_eps and
             target_update_interval (DQN's exploration schedule: the fraction of ``steps`` over
@@ -59,6 +58,9 @@ class LearnerConfig(Checked):
         at_least(self, 1, "steps")
         at_least(self, 1, "evaluate_every")
         at_least(self, 1, "hold")
+        if self.algorithm == "sac" and self.hold != 1:
+            raise ValueError(f"LearnerConfig.hold must be 1 for sac (it acts every control "
+                             f"period), got {self.hold}")
         if self.learning_rate is not None:
             positive(self, "learning_rate")
         if self.gamma is not None:
@@ -103,10 +105,13 @@ DEFAULT_SETTINGS = {
 }
 
 
-def evaluate(env, act, episodes: int) -> np.ndarray:
-    """Returns (episodes,) of ``act(observation, env) -> action`` on the evaluation starts."""
+def evaluate(env, act, episodes: int, progress: str | None = None) -> np.ndarray:
+    """Returns (episodes,) of ``act(observation, env) -> action`` on the evaluation starts
+    (with a progress bar named ``progress``)."""
+    from tqdm import tqdm
     returns = np.empty(episodes)
-    for i in range(episodes):
+    for i in tqdm(range(episodes), desc=progress, disable=progress is None, leave=False,
+                  unit="episode"):
         observation, _ = env.reset(seed=EVALUATION_SEED + i)
         total, done = 0.0, False
         while not done:
@@ -153,7 +158,7 @@ def train(make_env, config: LearnerConfig, seed: int, episodes: int,
     """
     import torch
     torch.manual_seed(seed)
-    hold = config.hold if config.action == "options" else 1
+    hold = config.hold
     env, evaluation_env = make_env(config.action, hold), make_env(config.action, hold)
     env.reset(seed=seed)
     model = _model(config, env, seed)

@@ -164,7 +164,7 @@ def goal_modes(policy) -> list[int]:
     return [int(m) for m in modes[order]]
 
 
-def fixed_policies_stage(policy, config: OptionsConfig) -> dict:
+def fixed_policies_stage(policy, config: OptionsConfig, progress: bool = False) -> dict:
     """The non-learning methods on the evaluation episodes: the checkpoint's own switch
     (zero-shot; deciding every control period, reading the camera for an image checkpoint)
     and, for the inspection, the planner (the goal modes in the task's order, at the
@@ -177,7 +177,8 @@ def fixed_policies_stage(policy, config: OptionsConfig) -> dict:
 
     def switch(observation, env):
         return policy.mode(env.render() if image else env.state())
-    results = {"zero_shot": _scores(evaluate(zero_shot_env, switch, episodes))}
+    results = {"zero_shot": _scores(evaluate(zero_shot_env, switch, episodes,
+                                             "zero-shot switch" if progress else None))}
     if isinstance(task, InspectionOrderTask):
         modes = goal_modes(policy)
 
@@ -185,7 +186,8 @@ def fixed_policies_stage(policy, config: OptionsConfig) -> dict:
             progress = min(int(np.argmax(observation[16:])), len(task.order) - 1)
             return modes[task.order[progress]]
         planner_env = make_env(task, "options", policy, config.scheduler.hold)
-        results["planner"] = _scores(evaluate(planner_env, planner, episodes))
+        results["planner"] = _scores(evaluate(planner_env, planner, episodes,
+                                              "planner" if progress else None))
         results["planner"]["goal_modes"] = modes
     return results
 
@@ -267,7 +269,7 @@ def run_options_pipeline(task_name: str, checkpoint, out, config: OptionsConfig 
     check_checkpoint(policy, config)
     with atomic_output_dir(out, inputs=[policy.path, *inputs], force=force) as work:
         environments = check_environments(config, policy.path)
-        fixed = fixed_policies_stage(policy, config)
+        fixed = fixed_policies_stage(policy, config, progress)
         # The replay shows the episode the zero-shot switch did worst on (the first such).
         replay_episode = int(np.argmin(fixed["zero_shot"]["returns"]))
         learned = learners_stage(config, policy.path, replay_episode, progress)
