@@ -20,6 +20,7 @@ from sdn_drake.diagrams.plant import PlantModelError
 from sdn_drake.families import StartError
 from sdn_drake.files import OutputFolderError
 from sdn_drake.tasks.execution import ExecutionConfig
+from sdn_drake.tasks.registry import PIPELINES
 
 USER_ERRORS = (CheckpointError, ConfigError, DemonstrationError, OutputFolderError,
                PlantModelError, StartError, TrainingDiverged)
@@ -112,15 +113,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="more log output (-v: info, -vv: debug; Drake's log too)")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
                                 parser_class=_Parser)
-    _pipeline_options(sub.add_parser(
-        "pendulum", help="record, identify and evaluate the pendulum teacher (make demo)"),
-        "default 10; 2 with --quick")
-    _pipeline_options(sub.add_parser(
-        "inspection", help="identify the inspection tour's goals from camera images"),
-        "default 4; 1 with --quick")
-    _pipeline_options(sub.add_parser(
-        "suitcase", help="identify the suitcase opening's two PD laws from camera images and "
-        "open the lid from images"), "default 5; 1 with --quick")
+    for name, task in PIPELINES.items():
+        _pipeline_options(sub.add_parser(name, help=task.help), task.restarts)
     w = sub.add_parser("sweep", help="the ablation of the paper's Figure 3 (resumable)")
     w.add_argument("task", choices=["inspection"], help="the task to sweep")
     w.add_argument("--repeats", type=_positive_int, default=10, help="runs per setting")
@@ -251,7 +245,7 @@ def _options(args):
     try:
         import stable_baselines3  # noqa: F401  (the learners import it in their workers)
 
-        from sdn_drake.tasks.options import CONFIGS, run_options_pipeline
+        from sdn_drake.tasks.options import CONFIGS, run_options_pipeline, summary_lines
     except ImportError as err:
         detail = "" if "sdn-drake[rl]" in str(err) else f" ({err})"
         raise ConfigError(f"needs the rl extra (gymnasium, stable-baselines3): pip install "
@@ -268,11 +262,8 @@ def _options(args):
     metrics = run_options_pipeline(args.task, args.checkpoint, args.out, config,
                                    progress=not args.no_progress, force=args.force,
                                    inputs=[args.config] if args.config else [])
-    comparison = metrics["comparison"]
-    print("best mean return: " + ", ".join(
-        [f"{name} {scores['mean']:.2f}" for name, scores in metrics["fixed"].items()]
-        + [f"{role} {comparison[role + '_best']:.2f}" for role in ("scheduler", "raw")]))
-    print(f"target (steps): {comparison['verdict']['steps']}")
+    for line in summary_lines(metrics):
+        print(line)
     print(f"report: {args.out / 'report.md'}")
 
 
@@ -282,58 +273,49 @@ def _configure_logging(verbosity: int):
     logging.getLogger("drake").setLevel(level)      # pydrake routes Drake's log here
 
 
-def _run(args) -> int:
-    if args.command in ("pendulum", "inspection", "suitcase"):
-        if args.command == "pendulum":
-            from sdn_drake.tasks.pendulum import PendulumPipelineConfig as Config
-            from sdn_drake.tasks.pendulum import run_pendulum_pipeline as run
-        elif args.command == "suitcase":
-            from sdn_drake.tasks.suitcase import SuitcasePipelineConfig as Config
-            from sdn_drake.tasks.suitcase import run_suitcase_pipeline as run
-        else:
-            from sdn_drake.tasks.inspection import InspectionPipelineConfig as Config
-            from sdn_drake.tasks.inspection import run_inspection_pipeline as run
-        config = _pipeline_config(Config, args)
-        if args.print_config:
-            print(dump_config(config), end="")
-            return 0
-        if args.out is None:
-            raise OutputFolderError("--out is required (the output folder)")
-        result = run(args.out, config, progress=not args.no_progress, force=args.force,
-                     inputs=[args.config] if args.config else [])
-        if args.command == "pendulum":
-            print("mean per-step reward: " + ", ".join(
-                f"{k} {v.mean_reward:.3f}" for k, v in result.controllers.items()))
-        elif args.command == "suitcase":
-            print("lid opened from images: " + ", ".join(
-                f"{k} {v.successes}/{v.trials}" for k, v in result.closed_loop.items()))
-        else:
-            print("goal RMSE (deg): " + ", ".join(f"{k} {v:.3f}"
-                                                 for k, v in result.rmse_deg.items()))
-        print(f"report: {args.out / 'report.md'}")
-    elif args.command == "identify":
-        _identify(args)
-    elif args.command == "options":
-        _options(args)
-    elif args.command == "sweep":
-        from sdn_drake.tasks.sweep import run_inspection_sweep
+def _pipeline(args):
+    """One of the shipped experiments (:data:`~sdn_drake.tasks.registry.PIPELINES`)."""
+    config_class, run, summary_line = PIPELINES[args.command].load()
+    config = _pipeline_config(config_class, args)
+    if args.print_config:
+        print(dump_config(config), end="")
+        return
+    if args.out is None:
+        raise OutputFolderError("--out is required (the output folder)")
+    result = run(args.out, config, progress=not args.no_progress, force=args.force,
+                 inputs=[args.config] if args.config else [])
+    print(summary_line(result))
+    print(f"report: {args.out / 'report.md'}")
 
-        run_inspection_sweep(args.out, args.repeats, _execution(args, ExecutionConfig()),
-                             args.epochs, progress=not args.no_progress,
-                             inits=tuple(args.inits), seed=args.seed)
-        print(f"summary: {args.out / 'sweep.md'}")
-    elif args.command == "analyse" and args.plant is not None:
+
+def _sweep(args):
+    from sdn_drake.tasks.sweep import run_inspection_sweep
+
+    run_inspection_sweep(args.out, args.repeats, _execution(args, ExecutionConfig()),
+                         args.epochs, progress=not args.no_progress,
+                         inits=tuple(args.inits), seed=args.seed)
+    print(f"summary: {args.out / 'sweep.md'}")
+
+
+def _analyse(args):
+    if args.plant is not None:
         from sdn_drake.tasks.stability import analyse_plant_to_folder
 
         analyse_plant_to_folder(args.checkpoint, args.plant, args.out, force=args.force)
-        print(f"report: {args.out / 'stability.md'}")
-    elif args.command == "analyse":
+    else:
         from sdn_drake.tasks.stability import analyse_to_folder
 
         analyse_to_folder(args.checkpoint, args.out, force=args.force,
                           swing_up_episodes=args.swing_up_episodes, seed=args.seed,
                           progress=not args.no_progress)
-        print(f"report: {args.out / 'stability.md'}")
+    print(f"report: {args.out / 'stability.md'}")
+
+
+COMMANDS = {"identify": _identify, "options": _options, "sweep": _sweep, "analyse": _analyse}
+
+
+def _run(args) -> int:
+    COMMANDS.get(args.command, _pipeline)(args)
     return 0
 
 

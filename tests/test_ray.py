@@ -126,7 +126,7 @@ def test_a_ray_stage_stops_promptly_and_leaves_no_process(tmp_path):
         env=dict(os.environ, PYTHONUNBUFFERED="1",     # a token, so none is saved in ~/.ray
                  RAY_AUTH_TOKEN=os.environ.get("RAY_AUTH_TOKEN", secrets.token_hex(16))))
     # A Ray worker (a child of the private instance's raylet) is training.
-    _wait_for(lambda: any(_command(p).startswith("ray::_train_job")
+    _wait_for(lambda: any(_command(p).startswith("ray::TrainingJob")
                           for p in _descendants(process.pid)), timeout=120)
     processes = _descendants(process.pid)
     start = time.monotonic()

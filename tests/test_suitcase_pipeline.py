@@ -16,7 +16,8 @@ from sdn_drake.models.selection import ModeSelectionConfig
 from sdn_drake.policy import Policy
 from sdn_drake.systems import LawPolicyController, SdnController, controller_for
 from sdn_drake.tasks.execution import ExecutionConfig
-from sdn_drake.tasks import figures, reports, suitcase
+from sdn_drake.tasks import reports, suitcase
+from sdn_drake.viz import figures
 from sdn_drake.tasks.suitcase import (CLOSED_LOOP_SEED_OFFSET, CORRECTION_SEED_OFFSET,
                                       CorrectionConfig, SuitcasePipelineConfig, chosen_restart,
                                       kept_demonstrations, match_modes, record_stage,

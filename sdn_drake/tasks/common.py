@@ -1,11 +1,9 @@
-"""Pipeline plumbing: training jobs (run by :mod:`sdn_drake.tasks.execution`) and every
-output's provenance."""
+"""Pipeline plumbing: training one model into a checkpoint, and every output's provenance."""
 
 import platform
 import subprocess
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
-from typing import Callable
 
 from sdn_drake.config import config_to_dict
 from sdn_drake.demonstrations import Demonstrations
@@ -13,7 +11,6 @@ from sdn_drake.laws import PidLawFamily
 from sdn_drake.models.experts import fit_mixture_of_experts
 from sdn_drake.models.io import save_model
 from sdn_drake.models.training import train_baseline, train_sdn
-from sdn_drake.tasks.execution import run_jobs
 
 
 def train_and_save(model: str, demos: Demonstrations, family: PidLawFamily, config, seed: int,
@@ -34,24 +31,6 @@ def train_and_save(model: str, demos: Demonstrations, family: PidLawFamily, conf
     save_model(trained, out_path, {"seed": seed, "config": config_to_dict(settings),
                                    "seconds": history["seconds"]})
     return history
-
-
-def train_stage(job: Callable, config, data_path: Path, checkpoints: Path, progress: bool,
-                baselines=("cnn", "mdn"), restarts: bool = True) -> dict:
-    """SDN restarts (seeds seed, seed + 1, ..., ``config.num_seeds`` of them; none with
-    ``restarts=False``) and the baselines, each by ``job(kind, data_path, seed, config,
-    out_path)`` as ``config.execution`` says, into ``checkpoints`` (created if missing);
-    histories by (kind, seed)."""
-    checkpoints.mkdir(exist_ok=True)
-    jobs = [("sdn", config.seed + i, checkpoints / f"sdn_seed{config.seed + i}.npz")
-            for i in range(config.num_seeds if restarts else 0)]
-    jobs += [(kind, config.seed, checkpoints / f"{kind}.npz") for kind in baselines]
-    histories = {}
-    for kind, seed, history in run_jobs(
-            job, [(kind, str(data_path), seed, config, str(path)) for kind, seed, path in jobs],
-            config.execution, "training" if progress else None, unit="model"):
-        histories[(kind, seed)] = history
-    return histories
 
 
 def _version(name: str) -> str:

@@ -252,7 +252,9 @@ def _ray_jobs(function, jobs, execution, progress, unit):
         _connect(ray, execution)
     refs = []
     try:
-        task = ray.remote(num_cpus=1)(_ray_task).options(name=function.__name__)
+        # Named after the job function (or a callable job's class, such as TrainingJob).
+        name = getattr(function, "__name__", type(function).__name__)
+        task = ray.remote(num_cpus=1)(_ray_task).options(name=name)
         refs = [task.remote(function, pickle.dumps(job)) for job in jobs]
         # Waiting on futures, not in ray.get: a signal handler's exception (the CLI's
         # Interrupted) raised inside ray.get's own signal check comes out as a SystemError.

@@ -13,7 +13,6 @@ score the result.
 import copy
 import dataclasses
 import sys
-import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -27,8 +26,8 @@ from sdn_drake.demonstrations import DemonstrationError, Demonstrations
 from sdn_drake.diagrams.plant import load_plant
 from sdn_drake.evaluation import best_mode_matching, mode_agreement
 from sdn_drake.features import StateEncoderSpec
-from sdn_drake.files import atomic_output_dir, write_json, write_text
-from sdn_drake.laws import PARAMETER_NAMES, PidLawFamily
+from sdn_drake.files import write_json
+from sdn_drake.laws import PARAMETER_NAMES
 from sdn_drake.linear_laws import LinearLawFamily, term_units
 from sdn_drake.models.initialisation import STRATEGY_TEXT, applicable_strategy
 from sdn_drake.models.selection import (MODES_FIELD, ModeSelection, ModeSelectionConfig,
@@ -37,9 +36,11 @@ from sdn_drake.model_files import PlantModelError
 from sdn_drake.models.training import SdnConfig
 from sdn_drake.plant_terms import joint_units
 from sdn_drake.policy import Policy
-from sdn_drake.tasks import figures, reports
+from sdn_drake.tasks import reports
+from sdn_drake.viz import figures
 from sdn_drake.tasks.common import provenance
-from sdn_drake.tasks.execution import ExecutionConfig, run_jobs, worker_pool
+from sdn_drake.tasks.execution import ExecutionConfig, run_jobs
+from sdn_drake.tasks.run import Run
 
 
 def identify_sdn_config(**overrides) -> SdnConfig:
@@ -463,6 +464,15 @@ def figures_stage(work: Path, policy: Policy, demos: Demonstrations,
     return names
 
 
+def stability_stage(work: Path, plant, policy: Policy) -> dict:
+    """Every mode held fixed on the plant (:func:`~sdn_drake.analysis.plant_modes.
+    analyse_plant_modes`), written to ``stability.json``."""
+    stability = analyse_plant_modes(plant, policy)
+    stability["checkpoint"] = "sdn.npz"
+    write_json(work / "stability.json", stability)
+    return stability
+
+
 def demonstration_summary(demos: Demonstrations) -> dict:
     return {"samples": len(demos), "episodes": demos.num_episodes, "joints": demos.num_joints,
             "has_demonstrator_modes": demos.teacher_mode is not None,
@@ -495,44 +505,29 @@ def run_identify(demos: Demonstrations, family, out, config: IdentifyConfig | No
     encoder = config.encoder if encoder is None else encoder
     demos, family, notes = prepare_stage(demos, family, plant)
     start = applicable_strategy(family, config.sdn.init)
-    if verbose:
-        for note in notes:
-            print(f"note: {note}", file=sys.stderr, flush=True)
-    started = time.perf_counter()
-    timings = {}
-    with atomic_output_dir(out, inputs=inputs, force=force) as work, \
-            worker_pool(config.execution):
+    for note in notes if verbose else ():
+        print(f"note: {note}", file=sys.stderr, flush=True)
+    with Run(out, config.execution, progress, force, inputs, pool=True) as run:
         selection = None
         if config.modes == "auto":
-            t0 = time.perf_counter()
-            selection = select_stage(demos, family, encoder, config, progress, verbose)
-            timings["selection_s"] = time.perf_counter() - t0
-            num_modes = selection.chosen
-        else:
-            num_modes = int(config.modes)
-        t0 = time.perf_counter()
-        restarts = fit_stage(demos, family, encoder, config, num_modes, work / "checkpoints",
-                             progress)
-        timings["fits_s"] = time.perf_counter() - t0
+            with run.stage("selection"):
+                selection = select_stage(demos, family, encoder, config, progress, verbose)
+        num_modes = int(config.modes) if selection is None else selection.chosen
+        with run.stage("fits"):
+            restarts = fit_stage(demos, family, encoder, config, num_modes,
+                                 run.work / "checkpoints", progress)
         chosen = next(r for r in restarts if r.chosen)
-        checkpoint = work / "sdn.npz"
-        checkpoint.write_bytes((work / "checkpoints" / f"sdn_seed{chosen.seed}.npz")
-                               .read_bytes())
-        policy = Policy(checkpoint)
-        doubts = doubts_stage(policy, demos, restarts, selection, work / "checkpoints",
+        policy = Policy(run.keep(f"sdn_seed{chosen.seed}.npz"))
+        doubts = doubts_stage(policy, demos, restarts, selection, run.work / "checkpoints",
                               config.selection.max_modes if selection is not None else None)
         for doubt in doubts if verbose else ():
             print(f"warning: doubtful identification ({doubt.kind}): {doubt.message}",
                   file=sys.stderr, flush=True)
         stability = None
         if plant is not None:
-            t0 = time.perf_counter()
-            stability = analyse_plant_modes(plant, policy)
-            stability["checkpoint"] = "sdn.npz"
-            write_json(work / "stability.json", stability)
-            timings["stability_s"] = time.perf_counter() - t0
-        figure_names = figures_stage(work, policy, demos, selection)
-        timings["total_s"] = time.perf_counter() - started
+            with run.stage("stability"):
+                stability = stability_stage(run.work, plant, policy)
+        figure_names = figures_stage(run.work, policy, demos, selection)
         result = IdentifyResult(
             out=str(out), checkpoint="sdn.npz", num_modes=policy.num_modes,
             laws=laws_stage(policy, demos),
@@ -541,9 +536,8 @@ def run_identify(demos: Demonstrations, family, out, config: IdentifyConfig | No
             selection=None if selection is None else selection.to_dict(),
             mode_agreement=chosen.mode_agreement, units=units(family, plant),
             stability=stability, demonstrations=demonstration_summary(demos),
-            config=config_to_dict(config), timings=timings, provenance=provenance())
-        write_json(work / "metrics.json", result.to_dict())
-        write_text(work / "report.md", identify_report(result, family, figure_names))
+            config=config_to_dict(config), timings=run.timings, provenance=provenance())
+        run.finish(result, identify_report(result, family, figure_names))
     result.policy = Policy(Path(out) / "sdn.npz")
     return result
 

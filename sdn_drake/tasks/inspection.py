@@ -8,8 +8,6 @@ arm from images with ``SdnController``; analyse each goal's closed loop; write `
 (atomically).
 """
 
-import shutil
-import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -18,24 +16,24 @@ from scipy.optimize import linear_sum_assignment
 
 from sdn_drake.checks import Checked, at_least, check_seed, positive
 from sdn_drake.analysis.arm import goal_certificates, goal_stability
-from sdn_drake.config import config_from_dict, config_to_dict
+from sdn_drake.config import config_to_dict
 from sdn_drake.demonstrations import Demonstrations
 from sdn_drake.diagrams.inspection import (DEFAULT_INSPECTION, InspectionSpec, ToolKinematics,
                                            build_inspection_diagram, inspection_goals,
                                            project_to_image, run_inspection)
 from sdn_drake.features import ImageEncoderSpec
-from sdn_drake.files import atomic_output_dir, write_json, write_text
-from sdn_drake.laws import PidLawFamily
 from sdn_drake.models.io import package_version
 from sdn_drake.models.training import BaselineConfig, SdnConfig
 from sdn_drake.models.switching import TemperatureSchedule
 from sdn_drake.policy import Policy
 from sdn_drake.systems.inspection_teacher import InspectionTeacher
 from sdn_drake.systems.learned import SdnController
-from sdn_drake.tasks import figures, reports
-from sdn_drake.tasks.common import provenance, train_and_save, train_stage
+from sdn_drake.tasks import reports
+from sdn_drake.viz import figures
+from sdn_drake.tasks.common import provenance
 from sdn_drake.tasks.execution import ExecutionConfig
-from sdn_drake.viz import write_arm_replay, write_camera_gif, write_html_report
+from sdn_drake.tasks.run import Run, TrainingJob, first_half
+from sdn_drake.viz import write_arm_replay, write_camera_gif
 
 
 def inspection_sdn_config(**overrides) -> SdnConfig:
@@ -158,16 +156,7 @@ def goals_reached_in_order(states, goals, tolerance: float) -> tuple[int, list[i
 
 
 # ----------------------------------------------------------------------------- workers
-def _train_job(kind: str, data_path: str, seed: int, config: InspectionPipelineConfig,
-               out_path: str):
-    """Trains one image model on the first half of the recording and saves its checkpoint."""
-    demos = Demonstrations.load(data_path)
-    family = config_from_dict(PidLawFamily, demos.metadata.get("family"),
-                              f"{data_path}: metadata.family")
-    history = train_and_save({"cnn": "regressor"}.get(kind, kind),
-                             demos.select(slice(0, len(demos) // 2)), family, config, seed,
-                             out_path)
-    return kind, seed, history
+TRAINING_JOB = TrainingJob(frames=first_half, models=(("cnn", "regressor"),))
 
 
 # ----------------------------------------------------------------------------- stages
@@ -252,6 +241,14 @@ def figures_stage(work: Path, test: Demonstrations, goals: np.ndarray, spec: Ins
                                      test.states, spec)
 
 
+FIGURES = [("switching_sequence.png", "Figure 5: the switch along the test frames"),
+           ("goals_in_image.png", "Figure 4: identified goals in the image"),
+           ("rollouts_in_image.png", "Figure 6: rollouts from predicted goals")]
+ANIMATIONS = [("camera.gif", "Test frames: ring = the SDN's goal, frame colour = its mode")]
+REPLAYS = [("replay_teacher.html", "The teacher's first tour"),
+           ("replay_closed_loop.html", "The arm driven by the SDN from the camera")]
+
+
 # ----------------------------------------------------------------------------- pipeline
 def run_inspection_pipeline(out, config: InspectionPipelineConfig | None = None,
                             spec: InspectionSpec = DEFAULT_INSPECTION, progress: bool = True,
@@ -259,65 +256,50 @@ def run_inspection_pipeline(out, config: InspectionPipelineConfig | None = None,
     """Runs every stage and writes ``out`` atomically (never into a folder that holds one of
     ``inputs``, the files the command read); returns the result."""
     config = InspectionPipelineConfig() if config is None else config
-    started = time.perf_counter()
-    timings = {}
     goals = inspection_goals(spec)
-    with atomic_output_dir(out, inputs=inputs, force=force) as work:
-        t0 = time.perf_counter()
-        demos, render_fps = record_tour(spec, config.tours, {"seed": config.seed},
-                                        "recording" if progress else None)
-        timings["recording_s"] = time.perf_counter() - t0
+    with Run(out, config.execution, progress, force, inputs) as run:
+        work = run.work
+        with run.stage("recording"):
+            demos, render_fps = record_tour(spec, config.tours, {"seed": config.seed},
+                                            run.label("recording"))
         data_path = work / "inspection_demonstrations.npz"
         demos.save(data_path)
         half = len(demos) // 2
         test = demos.select(slice(half, None))
-
-        t0 = time.perf_counter()
-        histories = train_stage(_train_job, config, data_path, work / "checkpoints", progress)
-        timings["training_s"] = time.perf_counter() - t0
-
+        histories = run.train(TRAINING_JOB, config, data_path, baselines=("cnn", "mdn"))
         rows = score_restarts(work / "checkpoints", histories, test, goals)
         chosen = next(r for r in rows if r.chosen)
-        shutil.copy(work / "checkpoints" / f"sdn_seed{chosen.seed}.npz", work / "sdn.npz")
+        sdn = Policy(run.keep(f"sdn_seed{chosen.seed}.npz"))
         true_goals = goals[test.teacher_mode]
         rmse = {"sdn": chosen.rmse_deg}
         for kind in ("cnn", "mdn"):
             predicted = Policy(work / "checkpoints" / f"{kind}.npz").law_parameters(test.images)
             rmse[kind] = float(per_frame_rmse_deg(predicted, true_goals).mean())
-
-        t0 = time.perf_counter()
-        frames_per_tour = len(demos) / config.tours
-        closed_loop, closed = closed_loop_stage(work / "sdn.npz", spec,
-                                        int(config.closed_loop_tours * frames_per_tour), goals,
-                                        progress)
-        closed_loop["tours_simulated"] = config.closed_loop_tours
-        timings["closed_loop_s"] = time.perf_counter() - t0
-
+        with run.stage("closed_loop"):
+            frames_per_tour = len(demos) / config.tours
+            closed_loop, closed = closed_loop_stage(
+                work / "sdn.npz", spec, int(config.closed_loop_tours * frames_per_tour), goals,
+                progress)
+            closed_loop["tours_simulated"] = config.closed_loop_tours
         figures_stage(work, test, goals, spec)
-        t0 = time.perf_counter()
-        media_stage(work, demos, test, closed, config.tours, spec)
-        timings["media_s"] = time.perf_counter() - t0
-        timings["total_s"] = time.perf_counter() - started
+        with run.stage("media"):
+            media_stage(work, demos, test, closed, config.tours, spec)
         result = InspectionResult(
             checkpoint="sdn.npz", rmse_deg=rmse,
-            goal_stability=goal_stability(spec.law_family(), Policy(work / "sdn.npz").mode_table),
-            goal_certificates=goal_certificates(spec.law_family(),
-                                                Policy(work / "sdn.npz").mode_table),
+            goal_stability=goal_stability(spec.law_family(), sdn.mode_table),
+            goal_certificates=goal_certificates(spec.law_family(), sdn.mode_table),
             goals_recovered=chosen.goals_recovered, num_goals=spec.num_goals, sdn_seeds=rows,
             seeds_recovering_all_goals=int(sum(r.goals_recovered == spec.num_goals
                                                for r in rows)),
             closed_loop=closed_loop,
             data={"frames": len(demos), "train_frames": half, "test_frames": len(demos) - half,
                   "render_fps": render_fps, "image_size": spec.image_size},
-            config=config_to_dict(config), timings=timings, provenance=provenance())
-        write_json(work / "metrics.json", result.to_dict())
-        write_text(work / "report.md", reports.inspection_report(result, config))
-        write_html_report(
-            work, figures=[("switching_sequence.png", "Figure 5: the switch along the test frames"),
-                           ("goals_in_image.png", "Figure 4: identified goals in the image"),
-                           ("rollouts_in_image.png", "Figure 6: rollouts from predicted goals")],
-            animations=[("camera.gif", "Test frames: ring = the SDN's goal, frame colour = its "
-                         "mode")],
-            replays=[("replay_teacher.html", "The teacher's first tour"),
-                     ("replay_closed_loop.html", "The arm driven by the SDN from the camera")])
+            config=config_to_dict(config), timings=run.timings, provenance=provenance())
+        run.finish(result, reports.inspection_report(result, config), FIGURES, ANIMATIONS,
+                   REPLAYS)
     return result
+
+
+def summary_line(result: InspectionResult) -> str:
+    """What ``sdn-drake inspection`` prints when it is done."""
+    return "goal RMSE (deg): " + ", ".join(f"{k} {v:.3f}" for k, v in result.rmse_deg.items())

@@ -17,12 +17,12 @@ import numpy as np
 from sdn_drake.checkpoint import CheckpointError
 from sdn_drake.checks import SEED_LIMIT, Checked, at_least, require
 from sdn_drake.config import config_to_dict
-from sdn_drake.files import atomic_output_dir, write_json, write_text
 from sdn_drake.gym.learners import LearnerConfig
 from sdn_drake.gym.tasks import InspectionOrderTask, PendulumSwingUpTask
 from sdn_drake.systems.learned import as_policy
 from sdn_drake.tasks.common import provenance
-from sdn_drake.tasks.execution import ExecutionConfig, run_jobs
+from sdn_drake.tasks.execution import ExecutionConfig
+from sdn_drake.tasks.run import Run
 
 TARGET_FRACTION = 0.9
 """The options scheduler's target: this fraction of the best mean return any method found."""
@@ -210,8 +210,8 @@ def _learner_job(task, checkpoint: str, learner, seed: int, episodes: int,
         return train(env, learner, seed, episodes, record=record)
 
 
-def learners_stage(config: OptionsConfig, checkpoint: str, replay_episode: int,
-                   progress: bool) -> dict:
+def learners_stage(run: Run, config: OptionsConfig, checkpoint: str,
+                   replay_episode: int) -> dict:
     """Every learner and seed, as parallel jobs; {"scheduler": [...], "raw": [...]} of
     :func:`~sdn_drake.gym.learners.train` results (the scheduler's first seed records
     evaluation episode ``replay_episode`` for the replay)."""
@@ -221,8 +221,7 @@ def learners_stage(config: OptionsConfig, checkpoint: str, replay_episode: int,
              replay_episode if role == "scheduler" and seed == seeds[0] else None)
             for role, learner in (("raw", config.raw), ("scheduler", config.scheduler))
             for seed in seeds]
-    results = list(run_jobs(_learner_job, jobs, config.execution,
-                            progress="learners" if progress else None, unit="learner"))
+    results = list(run.jobs(_learner_job, jobs, "learners", unit="learner"))
     return {"scheduler": results[len(seeds):], "raw": results[:len(seeds)]}
 
 
@@ -267,12 +266,12 @@ def run_options_pipeline(task_name: str, checkpoint, out, config: OptionsConfig 
     config.check()
     policy = as_policy(checkpoint)
     check_checkpoint(policy, config)
-    with atomic_output_dir(out, inputs=[policy.path, *inputs], force=force) as work:
+    with Run(out, config.execution, progress, force, [policy.path, *inputs]) as run:
         environments = check_environments(config, policy.path)
         fixed = fixed_policies_stage(policy, config, progress)
         # The replay shows the episode the zero-shot switch did worst on (the first such).
         replay_episode = int(np.argmin(fixed["zero_shot"]["returns"]))
-        learned = learners_stage(config, policy.path, replay_episode, progress)
+        learned = learners_stage(run, config, policy.path, replay_episode)
         comparison = compare(fixed, learned)
         episode = learned["scheduler"][0].pop("episode")
         metrics = {"task": task_name, "checkpoint": str(policy.path),
@@ -280,12 +279,20 @@ def run_options_pipeline(task_name: str, checkpoint, out, config: OptionsConfig 
                    "fixed": fixed, "learners": learned, "comparison": comparison,
                    "replay": {"episode": replay_episode, "return": episode["return"]},
                    "provenance": provenance()}
-        options_report.write_figures(work, metrics)
-        options_report.write_replay(work / "replay.html", policy, config.task, episode)
-        write_json(work / "metrics.json", metrics)
-        write_text(work / "report.md", options_report.report(metrics, policy))
-        options_report.write_html(work)
+        options_report.write_figures(run.work, metrics)
+        options_report.write_replay(run.work / "replay.html", policy, config.task, episode)
+        run.finish(metrics, options_report.report(metrics, policy),
+                   replays=options_report.REPLAYS)
     return metrics
+
+
+def summary_lines(metrics: dict) -> list[str]:
+    """What ``sdn-drake options`` prints when it is done (before the report's path)."""
+    comparison = metrics["comparison"]
+    return ["best mean return: " + ", ".join(
+        [f"{name} {scores['mean']:.2f}" for name, scores in metrics["fixed"].items()]
+        + [f"{role} {comparison[role + '_best']:.2f}" for role in ("scheduler", "raw")]),
+        f"target (steps): {comparison['verdict']['steps']}"]
 
 
 __all__ = ["OptionsConfig", "PendulumOptionsConfig", "InspectionOptionsConfig", "CONFIGS",

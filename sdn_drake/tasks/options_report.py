@@ -174,7 +174,5 @@ def report(metrics: dict, policy) -> str:
         footer=footer(metrics))
 
 
-def write_html(out: Path):
-    from sdn_drake.viz import write_html_report
-    write_html_report(out, replays=[("replay.html", "The options scheduler on one evaluation "
-                                "episode, the active option shown")])
+REPLAYS = [("replay.html", "The options scheduler on one evaluation episode, the active option "
+            "shown")]

@@ -11,8 +11,6 @@ Everything is written into ``out`` atomically. Training code and Drake code meet
 files (demonstrations, checkpoints).
 """
 
-import shutil
-import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -25,7 +23,6 @@ from sdn_drake.diagrams.pendulum import (PendulumClosedLoop, evaluate_closed_loo
                                          record_demonstrations)
 from sdn_drake.evaluation import best_mode_matching, gain_relative_errors, mode_agreement
 from sdn_drake.features import StateEncoderSpec
-from sdn_drake.files import atomic_output_dir, write_json, write_text
 from sdn_drake.models.experts import MixtureOfExpertsConfig
 from sdn_drake.models.io import package_version
 from sdn_drake.models.training import BaselineConfig, SdnConfig
@@ -33,11 +30,13 @@ from sdn_drake.pendulum import GYM_PENDULUM, state_grid
 from sdn_drake.policy import Policy
 from sdn_drake.systems import PendulumEnergyTeacher, SdnController, controller_for
 from sdn_drake.systems.teacher import MODE_COLOURS, MODE_NAMES, EnergyTeacherGains, teacher_mode
-from sdn_drake.tasks import figures, reports
-from sdn_drake.tasks.common import provenance, train_and_save
-from sdn_drake.tasks.execution import ExecutionConfig, call, run_jobs
+from sdn_drake.tasks import reports
+from sdn_drake.viz import figures
+from sdn_drake.tasks.common import provenance
+from sdn_drake.tasks.execution import ExecutionConfig, call
+from sdn_drake.tasks.run import Run, TrainingJob
 from sdn_drake.tasks.stability import analyse_and_write, stability_summary
-from sdn_drake.viz import ModeMap, write_html_report, write_pendulum_gif, write_pendulum_replay
+from sdn_drake.viz import ModeMap, write_pendulum_gif, write_pendulum_replay
 
 BASELINES = {"fc": "regressor", "mdn": "mdn"}     # name in the report: model trained
 
@@ -173,12 +172,7 @@ class PendulumResult:
 
 
 # --------------------------------------------------------------------------- worker jobs
-def _train_job(kind: str, demo_path: str, seed: int, config: PendulumPipelineConfig,
-               out_path: str):
-    """Trains one model ("sdn", "moe" or a baseline of BASELINES) and saves its checkpoint."""
-    history = train_and_save(BASELINES.get(kind, kind), Demonstrations.load(demo_path),
-                             GYM_PENDULUM.law_family(), config, seed, out_path)
-    return kind, seed, history
+TRAINING_JOB = TrainingJob(family=GYM_PENDULUM.law_family(), models=tuple(BASELINES.items()))
 
 
 def _evaluate_job(name: str, controller_source, initial_states: np.ndarray,
@@ -214,29 +208,15 @@ def record_stage(config: PendulumPipelineConfig, path: Path, progress: bool) -> 
     return demos
 
 
-def train_stage(config: PendulumPipelineConfig, demo_path: Path, checkpoints: Path,
-                progress: bool) -> tuple[dict, dict, dict]:
+def train_stage(run: Run, config: PendulumPipelineConfig,
+                demo_path: Path) -> tuple[dict, dict]:
     """SDN restarts (seeds seed, seed + 1, ...), the baselines, and as many restarts of the
     mixture of experts (same seeds), as ``config.execution`` says. Returns (SDN histories by
-    seed, baseline histories by name, mixture-of-experts histories by seed)."""
-    checkpoints.mkdir()
-    jobs = [("sdn", config.seed + i, checkpoints / f"sdn_seed{config.seed + i}.npz")
-            for i in range(config.num_seeds)]
-    jobs += [(kind, config.seed, checkpoints / f"{kind}.npz") for kind in BASELINES]
-    jobs += [("moe", config.seed + i, checkpoints / f"moe_seed{config.seed + i}.npz")
-             for i in range(config.num_seeds)]
-    histories, baseline_histories, moe_histories = {}, {}, {}
-    for kind, seed, history in run_jobs(
-            _train_job, [(kind, str(demo_path), seed, config, str(path))
-                         for kind, seed, path in jobs],
-            config.execution, "training" if progress else None, unit="model"):
-        if kind == "sdn":
-            histories[seed] = history
-        elif kind == "moe":
-            moe_histories[seed] = history
-        else:
-            baseline_histories[kind] = history
-    return histories, baseline_histories, moe_histories
+    seed, mixture-of-experts histories by seed)."""
+    histories = run.train(TRAINING_JOB, config, demo_path, restarts=("sdn", "moe"),
+                          baselines=tuple(BASELINES))
+    return ({seed: h for (kind, seed), h in histories.items() if kind == "sdn"},
+            {seed: h for (kind, seed), h in histories.items() if kind == "moe"})
 
 
 def choose_restart(histories: dict[int, dict]) -> int:
@@ -250,27 +230,27 @@ def restart_episodes(config: PendulumPipelineConfig) -> int:
     return min(config.restart_eval_episodes, config.eval_episodes)
 
 
-def evaluate_stage(config: PendulumPipelineConfig, checkpoints: Path, seeds: list[int],
-                   chosen_seed: int, stability_dir: Path,
-                   progress: bool) -> tuple[dict[str, np.ndarray], dict]:
+def evaluate_stage(run: Run, config: PendulumPipelineConfig, seeds: list[int],
+                   chosen_seed: int) -> tuple[dict[str, np.ndarray], dict]:
     """Per-episode rewards in Drake closed loop, from the same initial states: the teacher,
     the baselines, the chosen mixture of experts (``moe.npz``) and the chosen restart over all
     ``eval_episodes``, the other restarts over the first :func:`restart_episodes`. The chosen
-    SDN's stability analysis runs in the same worker pool (written to ``stability_dir``).
+    SDN's stability analysis runs in the same worker pool (written to ``stability/``).
     Returns (rewards, stability analysis)."""
+    checkpoints = run.work / "checkpoints"
     initial_states = GYM_PENDULUM.sample_initial_states(config.eval_episodes,
                                                         config.seed + 10_000)
     sources = {"teacher": "teacher", **{kind: str(checkpoints / f"{kind}.npz")
                                         for kind in (*BASELINES, "moe")}}
     sources.update({f"sdn_seed{s}": str(checkpoints / f"sdn_seed{s}.npz") for s in seeds})
     # The longest job first, so that the pool stays busy to the end.
-    jobs = [(_stability_job, sources[f"sdn_seed{chosen_seed}"], str(stability_dir), config)]
+    jobs = [(_stability_job, sources[f"sdn_seed{chosen_seed}"], str(run.work / "stability"),
+             config)]
     for name, source in sources.items():
         restart = name.startswith("sdn_seed") and name != f"sdn_seed{chosen_seed}"
         states = initial_states[:restart_episodes(config)] if restart else initial_states
         jobs.append((_evaluate_job, name, source, states, config.teacher))
-    results = dict(run_jobs(call, jobs, config.execution,
-                            "closed-loop evaluation" if progress else None, unit="job"))
+    results = dict(run.jobs(call, jobs, "closed-loop evaluation"))
     stability = results.pop("stability")
     return results, stability
 
@@ -442,16 +422,11 @@ def media_stage(work: Path, policy: Policy, chosen: RestartResult,
             ("replay.html", "Meshcat replay: teacher and SDN from the same two start states")]
 
 
-def write_html(work: Path, media: list[tuple[str, str]]):
-    """report.html beside report.md, with the figures, the GIF and a link to the replay."""
-    write_html_report(
-        work, figures=[("controller_response.png", "Figure 1: torques and mode regions"),
-                       ("training_curves.png", "Training curves of every restart"),
-                       ("mode_usage.png", "Mode usage per epoch of the chosen restart"),
-                       ("stability/certified_regions.png", "Certified regions over the mode map"),
-                       ("stability/eigenvalues.png", "Eigenvalues of every mode")],
-        animations=[m for m in media if m[0].endswith(".gif")],
-        replays=[m for m in media if m[0].endswith(".html")])
+FIGURES = [("controller_response.png", "Figure 1: torques and mode regions"),
+           ("training_curves.png", "Training curves of every restart"),
+           ("mode_usage.png", "Mode usage per epoch of the chosen restart"),
+           ("stability/certified_regions.png", "Certified regions over the mode map"),
+           ("stability/eigenvalues.png", "Eigenvalues of every mode")]
 
 
 # --------------------------------------------------------------------------- pipeline
@@ -462,47 +437,27 @@ def run_pendulum_pipeline(out, config: PendulumPipelineConfig | None = None,
     atomic_output_dir` for which folders it refuses, ``inputs`` among them: the files the
     command read, such as its ``--config``); returns the result."""
     config = PendulumPipelineConfig() if config is None else config
-    started = time.perf_counter()
-    timings = {}
-
-    def timed(name, t0):
-        timings[f"{name}_s"] = time.perf_counter() - t0
-
-    with atomic_output_dir(out, inputs=inputs, force=force) as work:
-        t0 = time.perf_counter()
-        demos = record_stage(config, work / "demonstrations.npz", progress)
-        timed("demonstrations", t0)
-
-        t0 = time.perf_counter()
-        checkpoints = work / "checkpoints"
-        histories, _, moe_histories = train_stage(config, work / "demonstrations.npz",
-                                                  checkpoints, progress)
-        timed("training", t0)
+    with Run(out, config.execution, progress, force, inputs) as run:
+        with run.stage("demonstrations"):
+            demos = record_stage(config, run.work / "demonstrations.npz", progress)
+        histories, moe_histories = train_stage(run, config, run.work / "demonstrations.npz")
         chosen_seed = choose_restart(histories)
-        shutil.copy(checkpoints / f"sdn_seed{chosen_seed}.npz", work / "sdn.npz")
+        chosen_policy = Policy(run.keep(f"sdn_seed{chosen_seed}.npz"))
         moe_seed = choose_restart(moe_histories)
-        shutil.copy(checkpoints / f"moe_seed{moe_seed}.npz", checkpoints / "moe.npz")
-
-        t0 = time.perf_counter()
-        rewards, stability = evaluate_stage(config, checkpoints, list(histories), chosen_seed,
-                                            work / "stability", progress)
+        run.keep(f"moe_seed{moe_seed}.npz", "checkpoints/moe.npz")
+        with run.stage("evaluation_and_stability"):
+            rewards, stability = evaluate_stage(run, config, list(histories), chosen_seed)
         rewards["sdn"] = rewards[f"sdn_seed{chosen_seed}"]
-        timed("evaluation_and_stability", t0)
-
+        checkpoints = run.work / "checkpoints"
         rows = score_restarts(config, demos, checkpoints, histories, rewards, chosen_seed)
         controllers = {name: ControllerScore(float(rewards[name].mean()),
                                              float(rewards[name].std()))
                        for name in ("teacher", "sdn", "fc", "mdn", "moe")}
         moe_rows = score_mixture_restarts(config, demos, checkpoints, moe_histories, moe_seed)
-        chosen_policy = Policy(work / "sdn.npz")
         chosen_row = next(r for r in rows if r.chosen)
-
-
-        grid_agreement = figures_stage(work, chosen_policy, chosen_row, histories, config)
-        t0 = time.perf_counter()
-        media = media_stage(work, chosen_policy, chosen_row, config)
-        timed("media", t0)
-        timings["total_s"] = time.perf_counter() - started
+        grid_agreement = figures_stage(run.work, chosen_policy, chosen_row, histories, config)
+        with run.stage("media"):
+            media = media_stage(run.work, chosen_policy, chosen_row, config)
         result = PendulumResult(
             checkpoint="sdn.npz", chosen_seed=chosen_seed, controllers=controllers,
             sdn_seeds=rows, moe_seeds=moe_rows,
@@ -512,10 +467,14 @@ def run_pendulum_pipeline(out, config: PendulumPipelineConfig | None = None,
                             float(rewards["teacher"][:restart_episodes(config)].mean())),
             demonstrations=demonstration_summary(demos),
             stability={**stability_summary(stability), "grid_mode_agreement": grid_agreement},
-            config=config_to_dict(config), timings=timings, provenance=provenance())
-        write_json(work / "metrics.json", result.to_dict())
-        write_text(work / "report.md", reports.pendulum_report(result, config))
-        write_html(work, media)
+            config=config_to_dict(config), timings=run.timings, provenance=provenance())
+        run.finish(result, reports.pendulum_report(result, config), FIGURES,
+                   animations=[m for m in media if m[0].endswith(".gif")],
+                   replays=[m for m in media if m[0].endswith(".html")])
     return result
 
 
+def summary_line(result: PendulumResult) -> str:
+    """What ``sdn-drake pendulum`` prints when it is done."""
+    return "mean per-step reward: " + ", ".join(
+        f"{k} {v.mean_reward:.3f}" for k, v in result.controllers.items())

@@ -9,7 +9,8 @@ from sdn_drake.analysis.plant_modes import analyse_plant_modes
 from sdn_drake.files import atomic_output_dir, write_json, write_text
 from sdn_drake.policy import Policy
 from sdn_drake.systems.learned import as_policy
-from sdn_drake.tasks import figures, reports
+from sdn_drake.tasks import reports
+from sdn_drake.viz import figures
 
 
 def analyse_and_write(policy: Policy, out_dir: Path, checkpoint_name: str | None = None,

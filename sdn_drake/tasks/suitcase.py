@@ -18,9 +18,7 @@ alone with every model, from start postures not in the demonstrations; write
 
 import dataclasses
 import functools
-import shutil
 import tempfile
-import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -28,7 +26,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from sdn_drake.checks import Checked, at_least, check_seed, one_of, positive, require
-from sdn_drake.config import config_from_dict, config_to_dict
+from sdn_drake.config import config_to_dict
 from sdn_drake.demonstrations import Demonstrations
 from sdn_drake.diagrams.suitcase import (ACTION_SOURCES, DEFAULT_SUITCASE, LID_ANGLE,
                                          SuitcaseRunner, SuitcaseSpec, build_suitcase_diagram,
@@ -38,7 +36,6 @@ from sdn_drake.diagrams.suitcase import (ACTION_SOURCES, DEFAULT_SUITCASE, LID_A
                                          suitcase_goals)
 from sdn_drake.evaluation import mode_agreement
 from sdn_drake.features import ImageEncoderSpec
-from sdn_drake.files import atomic_output_dir, write_json, write_text
 from sdn_drake.laws import PidLawFamily
 from sdn_drake.models.io import package_version, save_model
 from sdn_drake.models.selection import (MODES_FIELD, ModeSelection, ModeSelectionConfig,
@@ -49,9 +46,11 @@ from sdn_drake.policy import Policy
 from sdn_drake.systems.kinesthetic import DemonstrationNoise
 from sdn_drake.systems.learned import SWITCH_RULES, controller_for
 from sdn_drake.systems.suitcase_oracle import OracleSwitchController
-from sdn_drake.tasks import figures, reports
-from sdn_drake.tasks.common import provenance, train_and_save, train_stage
+from sdn_drake.tasks import reports
+from sdn_drake.viz import figures
+from sdn_drake.tasks.common import provenance
 from sdn_drake.tasks.execution import ExecutionConfig, run_jobs
+from sdn_drake.tasks.run import Run, TrainingJob
 
 NUM_MODES = 2
 """The paper's two controllers (under the lip, above the case): the number of hand-picked goals
@@ -463,16 +462,8 @@ def _trials_job(checkpoint: str, starts: np.ndarray, duration: float,
     return np.degrees(lid_angles_per_episode(recording, "final")).tolist()
 
 
-def _train_job(kind: str, data_path: str, seed: int, config: SuitcasePipelineConfig,
-               out_path: str):
-    """Trains one image model on the training frames and saves its checkpoint."""
-    demos = Demonstrations.load(data_path)
-    family = config_from_dict(PidLawFamily, demos.metadata.get("family"),
-                              f"{data_path}: metadata.family")
-    history = train_and_save({"cnn": "regressor"}.get(kind, kind),
-                             training_demonstrations(demos, config), family, config, seed,
-                             out_path)
-    return kind, seed, history
+TRAINING_JOB = TrainingJob(frames=training_demonstrations, models=(("cnn", "regressor"),))
+DATA_FILE = "suitcase_demonstrations.npz"       # in the output folder
 
 
 # ----------------------------------------------------------------------------- stages
@@ -553,74 +544,76 @@ def chosen_restart(histories: dict, tracking: dict[int, float] | None) -> int:
                if tracking is None else tracking[seed])
 
 
-def restarts_stage(work: Path, config: SuitcasePipelineConfig, data_path: Path,
-                   spec: SuitcaseSpec, progress: bool, timings: dict, baselines=MODELS[1:]
-                   ) -> tuple[dict, dict[int, float] | None]:
+def restarts_stage(run: Run, config: SuitcasePipelineConfig, spec: SuitcaseSpec,
+                   baselines=MODELS[1:]) -> tuple[dict, dict[int, float] | None]:
     """The SDN restarts (and ``baselines``) trained on the saved demonstrations into
-    ``work/checkpoints``, replacing the restarts of an earlier round, and each restart's
+    ``checkpoints``, replacing the restarts of an earlier round, and each restart's
     closed-loop :func:`tracking_error` on them where ``restart_choice="closed_loop"``;
-    (histories, tracking by seed or None). Adds its seconds to ``timings``."""
-    t0 = time.perf_counter()
-    histories = train_stage(_train_job, config, data_path, work / "checkpoints", progress,
-                            baselines)
-    timings["training_s"] = timings.get("training_s", 0.0) + time.perf_counter() - t0
+    (histories, tracking by seed or None)."""
+    data_path = run.work / DATA_FILE
+    histories = run.train(TRAINING_JOB, config, data_path, baselines=baselines)
     if config.restart_choice != "closed_loop":
         return histories, None
-    t0 = time.perf_counter()
-    seeds = [seed for kind, seed in histories if kind == "sdn"]
-    jobs = [(str(work / "checkpoints" / f"sdn_seed{seed}.npz"), str(data_path), spec,
-             config.switch, config.seed) for seed in seeds]
-    errors = list(run_jobs(_tracking_job, jobs, config.execution,
-                           "choosing the restart" if progress else None, unit="restart"))
-    timings["restart_choice_s"] = (timings.get("restart_choice_s", 0.0)
-                                   + time.perf_counter() - t0)
+    with run.stage("restart_choice"):
+        seeds = [seed for kind, seed in histories if kind == "sdn"]
+        jobs = [(str(run.work / "checkpoints" / f"sdn_seed{seed}.npz"), str(data_path), spec,
+                 config.switch, config.seed) for seed in seeds]
+        errors = list(run.jobs(_tracking_job, jobs, "choosing the restart", unit="restart"))
     return histories, dict(zip(seeds, errors))
 
 
-def corrections_stage(work: Path, demos: Demonstrations, config: SuitcasePipelineConfig,
-                      data_path: Path, spec: SuitcaseSpec, progress: bool, timings: dict,
-                      histories: dict, tracking: dict[int, float] | None):
-    """The rounds of :class:`CorrectionConfig`: (demonstrations with the kept corrections,
-    the last restarts' histories and tracking errors, the rounds' records). Saves the grown
-    demonstrations to ``data_path``."""
+def corrections_stage(run: Run, config: SuitcasePipelineConfig, spec: SuitcaseSpec,
+                      demos: Demonstrations, restarts: tuple[dict, dict | None]):
+    """The rounds of :class:`CorrectionConfig`, from the restarts' (histories, tracking
+    errors): (demonstrations with the kept corrections, the last restarts' histories and
+    tracking errors, the rounds' records). Saves the grown demonstrations."""
+    histories, tracking = restarts
     rounds = []
     for number in range(1, config.corrections.rounds + 1):
-        t0 = time.perf_counter()
-        seed = config.seed + CORRECTION_SEED_OFFSET + number
-        starts = sample_start_postures(config.corrections.postures, seed, spec)
-        checkpoint = work / "checkpoints" / f"sdn_seed{chosen_restart(histories, tracking)}.npz"
-        rollout = run_closed_loop(controller_for(checkpoint, switch=config.switch, seed=seed),
-                                  starts, config.duration, spec,
-                                  render=True,
-                                  progress=f"corrections {number}: SDN" if progress else None)
-        failed = np.flatnonzero(lid_angles_per_episode(rollout, "final") <= spec.opened_angle)
-        record = CorrectionRound(number, len(starts), len(starts) - len(failed), len(failed),
-                                 0, demos.num_episodes)
+        with run.stage("corrections"):
+            record, corrections, opened = correction_round(run, config, spec, demos, number,
+                                                           chosen_restart(histories, tracking))
         rounds.append(record)
-        if len(failed):
-            last = [np.flatnonzero(rollout.episode == e)[-1] for e in failed]
-            corrections = record_demonstrations(
-                len(failed), seed, spec, noise=config.demonstration_noise(),
-                action_source=config.action_source,
-                progress=f"corrections {number}: hand" if progress else None,
-                starts=rollout.states[last, :rollout.num_joints],
-                lid_angles=rollout.extras[LID_ANGLE][last])
-            opened = np.unique(corrections.episode)[
-                lid_angles_per_episode(corrections, "final") > spec.opened_angle]
-            record.kept = len(opened)
-        timings["corrections_s"] = timings.get("corrections_s", 0.0) + time.perf_counter() - t0
-        if not len(failed):
+        if corrections is None:
             break
         if not record.kept:
             continue
         demos = Demonstrations.concatenate(
             [demos, corrections.select(np.isin(corrections.episode, opened))])
         record.episodes = demos.num_episodes
-        demos.save(data_path)
-        histories, tracking = restarts_stage(work, config, data_path, spec, progress, timings,
-                                             baselines=())
+        demos.save(run.work / DATA_FILE)
+        histories, tracking = restarts_stage(run, config, spec, baselines=())
         record.chosen_seed = chosen_restart(histories, tracking)
     return demos, histories, tracking, rounds
+
+
+def correction_round(run: Run, config: SuitcasePipelineConfig, spec: SuitcaseSpec,
+                     demos: Demonstrations, number: int, chosen_seed: int):
+    """Round ``number``: the chosen restart from new start postures, and the hand's
+    corrections from where it failed; (the round's record, the corrections or None where
+    nothing failed, the corrections' episodes that opened the lid)."""
+    seed = config.seed + CORRECTION_SEED_OFFSET + number
+    starts = sample_start_postures(config.corrections.postures, seed, spec)
+    checkpoint = run.work / "checkpoints" / f"sdn_seed{chosen_seed}.npz"
+    rollout = run_closed_loop(controller_for(checkpoint, switch=config.switch, seed=seed),
+                              starts, config.duration, spec, render=True,
+                              progress=run.label(f"corrections {number}: SDN"))
+    failed = np.flatnonzero(lid_angles_per_episode(rollout, "final") <= spec.opened_angle)
+    record = CorrectionRound(number, len(starts), len(starts) - len(failed), len(failed), 0,
+                             demos.num_episodes)
+    if not len(failed):
+        return record, None, None
+    last = [np.flatnonzero(rollout.episode == e)[-1] for e in failed]
+    corrections = record_demonstrations(
+        len(failed), seed, spec, noise=config.demonstration_noise(),
+        action_source=config.action_source,
+        progress=run.label(f"corrections {number}: hand"),
+        starts=rollout.states[last, :rollout.num_joints],
+        lid_angles=rollout.extras[LID_ANGLE][last])
+    opened = np.unique(corrections.episode)[
+        lid_angles_per_episode(corrections, "final") > spec.opened_angle]
+    record.kept = len(opened)
+    return record, corrections, opened
 
 
 def modes_table(policy: Policy, demos: Demonstrations, goals: np.ndarray) -> list[dict]:
@@ -683,6 +676,54 @@ def figures_stage(work: Path, demos: Demonstrations, closed: Demonstrations,
     return names
 
 
+def data_summary(recorded: Demonstrations, demos: Demonstrations, rounds: list,
+                 config: SuitcasePipelineConfig, spec: SuitcaseSpec) -> dict:
+    """The recording and the demonstrations trained on, for metrics.json's ``data``."""
+    noise = config.demonstration_noise()
+    simulated = len(recorded) * spec.control_period
+    return {"frames": len(demos), "episodes": demos.num_episodes,
+            "recorded_episodes": recorded.num_episodes,
+            "correction_episodes": sum(r.kept for r in rounds),
+            "under_lip_episodes": config.under_lip_demonstrations,
+            "training_frames": len(training_demonstrations(demos, config)),
+            "image_size": spec.image_size, "action_source": config.action_source,
+            "demonstrations_opened": int(np.sum(
+                lid_angles_per_episode(recorded, "final") > spec.opened_angle)),
+            "render_fps": len(recorded) / max(recorded.metadata["render_seconds"], 1e-9),
+            "sim_seconds": recorded.metadata["sim_seconds"],
+            "sim_seconds_per_simulated_second": recorded.metadata["sim_seconds"] / simulated,
+            "time_step_s": spec.time_step, "lid_extra": LID_ANGLE,
+            "via_noise_deg": float(np.degrees(noise.via_noise)),
+            "goal_noise_deg": float(np.degrees(noise.goal_noise)),
+            "switch_distance_rad": list(noise.switch_distance)}
+
+
+def trials_stage(run: Run, config: SuitcasePipelineConfig, spec: SuitcaseSpec,
+                 rows: list[GoalRestart]) -> dict[str, tuple]:
+    """The chosen SDN, the baselines and the oracle from the same start postures, then every
+    other restart from them (how much the restart choice matters: each row's
+    ``trial_successes``); the closed loops by name (:func:`closed_loop_stage`)."""
+    goals = suitcase_goals(spec)
+    trial_seed = config.seed + CLOSED_LOOP_SEED_OFFSET      # the postures' seed
+    starts = sample_start_postures(config.trials, trial_seed, spec)
+    with run.stage("closed_loop"):
+        controllers = {"sdn": controller_for(run.work / "sdn.npz", switch=config.switch,
+                                             seed=trial_seed)}
+        controllers.update({kind: controller_for(run.work / "checkpoints" / f"{kind}.npz")
+                            for kind in ("cnn", "mdn")})
+        controllers["oracle"] = OracleSwitchController(spec, goals)
+        loops = closed_loop_stage(controllers, starts, spec, config.duration, run.progress)
+    with run.stage("other_restarts"):
+        others = [r for r in rows if not r.chosen]
+        jobs = [(str(run.work / "checkpoints" / f"sdn_seed{r.seed}.npz"), starts,
+                 config.duration, spec, config.switch, trial_seed) for r in others]
+        finals = run.jobs(_trials_job, jobs, "closed loop, other restarts", unit="restart")
+        for row, final in zip(others, finals):
+            row.trial_successes = int(np.sum(np.array(final) > np.degrees(spec.opened_angle)))
+        next(r for r in rows if r.chosen).trial_successes = loops["sdn"][0].successes
+    return loops
+
+
 # ----------------------------------------------------------------------------- pipeline
 def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
                           spec: SuitcaseSpec = DEFAULT_SUITCASE, progress: bool = True,
@@ -690,77 +731,35 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
     """Runs every stage and writes ``out`` atomically (never into a folder that holds one of
     ``inputs``, the files the command read); returns the result."""
     config = SuitcasePipelineConfig() if config is None else config
-    started = time.perf_counter()
-    timings = {}
     goals = suitcase_goals(spec)
-    with atomic_output_dir(out, inputs=inputs, force=force) as work:
-        t0 = time.perf_counter()
-        recorded = record_stage(spec, config, progress)
-        timings["recording_s"] = time.perf_counter() - t0
+    with Run(out, config.execution, progress, force, inputs) as run:
+        with run.stage("recording"):
+            recorded = record_stage(spec, config, progress)
         demos = kept_demonstrations(recorded, config.keep_demonstrations, spec)
-        data_path = work / "suitcase_demonstrations.npz"
-        demos.save(data_path)
-
+        demos.save(run.work / DATA_FILE)
         selection = None
         if config.modes == "auto":
-            t0 = time.perf_counter()
-            family = spec.law_family()
-            selection = selection_stage(training_demonstrations(demos, config), family, config,
-                                        spec, progress)
-            timings["selection_s"] = time.perf_counter() - t0
-            num_modes = selection.chosen
-        else:
-            num_modes = config.modes
+            with run.stage("selection"):
+                selection = selection_stage(training_demonstrations(demos, config),
+                                            spec.law_family(), config, spec, progress)
+        num_modes = config.modes if selection is None else selection.chosen
         trained = config.at_modes(num_modes)
-
         # With corrections the baselines are trained once, on the final demonstrations.
         correcting = config.corrections.rounds > 0
-        histories, tracking = restarts_stage(work, trained, data_path, spec, progress, timings,
+        histories, tracking = restarts_stage(run, trained, spec,
                                              baselines=() if correcting else MODELS[1:])
         rounds = []
         if correcting:
-            demos, histories, tracking, rounds = corrections_stage(
-                work, demos, trained, data_path, spec, progress, timings, histories, tracking)
-            t0 = time.perf_counter()
-            histories.update(train_stage(_train_job, trained, data_path, work / "checkpoints",
-                                         progress, MODELS[1:], restarts=False))
-            timings["training_s"] += time.perf_counter() - t0
-        rows, goal_sets = score_restarts(work / "checkpoints", histories, demos, goals,
+            demos, histories, tracking, rounds = corrections_stage(run, trained, spec, demos,
+                                                                   (histories, tracking))
+            histories.update(run.train(TRAINING_JOB, trained, run.work / DATA_FILE,
+                                       restarts=(), baselines=MODELS[1:]))
+        rows, goal_sets = score_restarts(run.work / "checkpoints", histories, demos, goals,
                                          tracking)
         chosen = next(i for i, r in enumerate(rows) if r.chosen)
-        shutil.copy(work / "checkpoints" / f"sdn_seed{rows[chosen].seed}.npz",
-                    work / "sdn.npz")
-
-        t0 = time.perf_counter()
-        starts = sample_start_postures(config.trials, config.seed + CLOSED_LOOP_SEED_OFFSET,
-                                       spec)
-        trial_seed = config.seed + CLOSED_LOOP_SEED_OFFSET      # the postures' seed
-        controllers = {"sdn": controller_for(work / "sdn.npz", switch=config.switch,
-                                             seed=trial_seed)}
-        controllers.update({kind: controller_for(work / "checkpoints" / f"{kind}.npz")
-                            for kind in ("cnn", "mdn")})
-        controllers["oracle"] = OracleSwitchController(spec, goals)
-        loops = closed_loop_stage(controllers, starts, spec, config.duration, progress)
-        timings["closed_loop_s"] = time.perf_counter() - t0
-
-        # Every other restart from the same postures: how much the restart choice matters.
-        t0 = time.perf_counter()
-        others = [r for r in rows if not r.chosen]
-        jobs = [(str(work / "checkpoints" / f"sdn_seed{r.seed}.npz"), starts, config.duration,
-                 spec, config.switch, trial_seed) for r in others]
-        finals = list(run_jobs(_trials_job, jobs, config.execution,
-                               "closed loop, other restarts" if progress else None,
-                               unit="restart"))
-        for row, final in zip(others, finals):
-            row.trial_successes = int(np.sum(np.array(final) > np.degrees(spec.opened_angle)))
-        rows[chosen].trial_successes = loops["sdn"][0].successes
-        timings["other_restarts_s"] = time.perf_counter() - t0
-
-        figures_stage(work, demos, loops["sdn"][1], goals, spec, selection)
-        timings["total_s"] = time.perf_counter() - started
-        render_fps = len(recorded) / max(recorded.metadata["render_seconds"], 1e-9)
-        simulated = len(recorded) * spec.control_period
-        noise = config.demonstration_noise()
+        sdn = Policy(run.keep(f"sdn_seed{rows[chosen].seed}.npz"))
+        loops = trials_stage(run, config, spec, rows)
+        figures_stage(run.work, demos, loops["sdn"][1], goals, spec, selection)
         result = SuitcaseResult(
             checkpoint="sdn.npz", num_modes=num_modes,
             modes_chosen_by=selection.criterion if selection is not None else "config",
@@ -768,29 +767,18 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
             goals_deg={"sdn": np.degrees(goal_sets[chosen]).tolist(),
                        "hand_picked": np.degrees(goals).tolist()},
             goal_error_deg=rows[chosen].goal_error_deg,
-            sdn_modes=modes_table(Policy(work / "sdn.npz"), demos, goals),
+            sdn_modes=modes_table(sdn, demos, goals),
             restart_spread_deg=restart_spread_deg(goal_sets), sdn_seeds=rows,
-            lid_probe=lid_probe(Policy(work / "sdn.npz"), goals, spec),
-            phase_coverage=phase_coverage(demos, goals),
+            lid_probe=lid_probe(sdn, goals, spec), phase_coverage=phase_coverage(demos, goals),
             closed_loop={name: loop[0] for name, loop in loops.items()}, corrections=rounds,
             opened_angle_deg=float(np.degrees(spec.opened_angle)),
-            data={"frames": len(demos), "episodes": demos.num_episodes,
-                  "recorded_episodes": recorded.num_episodes,
-                  "correction_episodes": sum(r.kept for r in rounds),
-                  "under_lip_episodes": config.under_lip_demonstrations,
-                  "training_frames": len(training_demonstrations(demos, config)),
-                  "image_size": spec.image_size, "action_source": config.action_source,
-                  "demonstrations_opened": int(np.sum(
-                      lid_angles_per_episode(recorded, "final") > spec.opened_angle)),
-                  "render_fps": render_fps,
-                  "sim_seconds": recorded.metadata["sim_seconds"],
-                  "sim_seconds_per_simulated_second": recorded.metadata["sim_seconds"]
-                  / simulated, "time_step_s": spec.time_step,
-                  "lid_extra": LID_ANGLE,
-                  "via_noise_deg": float(np.degrees(noise.via_noise)),
-                  "goal_noise_deg": float(np.degrees(noise.goal_noise)),
-                  "switch_distance_rad": list(noise.switch_distance)},
-            config=config_to_dict(config), timings=timings, provenance=provenance())
-        write_json(work / "metrics.json", result.to_dict())
-        write_text(work / "report.md", reports.suitcase_report(result, config))
+            data=data_summary(recorded, demos, rounds, config, spec),
+            config=config_to_dict(config), timings=run.timings, provenance=provenance())
+        run.finish(result, reports.suitcase_report(result, config))
     return result
+
+
+def summary_line(result: SuitcaseResult) -> str:
+    """What ``sdn-drake suitcase`` prints when it is done."""
+    return "lid opened from images: " + ", ".join(
+        f"{k} {v.successes}/{v.trials}" for k, v in result.closed_loop.items())

@@ -32,7 +32,8 @@ from sdn_drake.files import check_output_folder, mark_output_folder, write_json,
 from sdn_drake.laws import PidLawFamily
 from sdn_drake.models.switching import TemperatureSchedule
 from sdn_drake.models.training import TrainingData, predict_modes, train_sdn
-from sdn_drake.tasks import figures, reports
+from sdn_drake.tasks import reports
+from sdn_drake.viz import figures
 from sdn_drake.tasks.execution import ExecutionConfig, run_jobs
 from sdn_drake.tasks.inspection import (goals_recovered, inspection_sdn_config,
                                         per_frame_rmse_deg, record_tour)
