@@ -46,6 +46,16 @@ class PendulumSpec:
         """b in theta_ddot = a sin(theta_up) + b u: 1 / I (1/(kg·m^2))."""
         return 1.0 / self.inertia
 
+    def acceleration(self, angle, speed, torque, upright: bool = False):
+        """The rod's angular acceleration (rad/s^2): -a sin(theta) + b (u - c theta_dot) at the
+        angle theta from hanging (rad), or with ``upright`` a sin(e) + b (u - c theta_dot) at
+        the upright error e = theta - pi; ``speed`` theta_dot (rad/s), ``torque`` u (N·m) as
+        applied (already saturated). Floats or numpy arrays. The one numpy form of the dynamics
+        that the certificates and their simulations use."""
+        sign = 1.0 if upright else -1.0
+        return (sign * self.gravity_coefficient * np.sin(angle)
+                + self.torque_coefficient * (torque - self.damping * speed))
+
     def drake_parameters(self) -> dict:
         """Point-mass parameters of Drake's PendulumPlant with the same dynamics as the rod."""
         length = 2.0 * self.rod_length / 3.0           # m l_c^2 = I and m l_c = m_rod l / 2

@@ -552,8 +552,7 @@ def validate_decrease(cert: SaturatedBalanceCertificate, spec: PendulumSpec = GY
     de, dw = (np.asarray(cert.lyapunov.Differentiate(x).EvaluateIndeterminates(
         list(cert.variables), values)) for x in cert.variables)
     u = np.clip(cert.kp * ee + cert.kd * ww, -cert.torque_limit, cert.torque_limit)
-    w_dot = (spec.gravity_coefficient * np.sin(ee)
-             + spec.torque_coefficient * (u - spec.damping * ww))
+    w_dot = spec.acceleration(ee, ww, u, upright=True)
     v_dot = de * ww + dw * w_dot
     return {"states_checked": int(keep.sum()), "max_v_dot": float(np.max(v_dot)),
             "all_decreasing": bool(np.all(v_dot < 0))}
@@ -672,8 +671,7 @@ def true_region_of_attraction(kp: float, kd: float, states, spec: PendulumSpec =
     states = np.asarray(states, dtype=float)
     if states.ndim != 2 or states.shape[1] != 2:
         raise ValueError(f"states must have shape (N, 2), got {states.shape}")
-    a, b, c, limit = (spec.gravity_coefficient, spec.torque_coefficient, spec.damping,
-                      spec.torque_limit)
+    limit = spec.torque_limit
     hold = None if period is None else int(round(period / step))
     if hold is not None and abs(hold * step - period) > 1e-12:
         raise ValueError(f"period {period} s must be a multiple of step {step} s")
@@ -689,7 +687,7 @@ def true_region_of_attraction(kp: float, kd: float, states, spec: PendulumSpec =
 
         def f(e_, w_):
             uu = law(e_, w_) if hold is None else u
-            return w_, a * np.sin(e_) + b * (uu - c * w_)
+            return w_, spec.acceleration(e_, w_, uu, upright=True)
         e, w = rk4_step(f, e, w, step)
     e = np.mod(e + math.pi, 2 * math.pi) - math.pi
     return (np.abs(e) < CONVERGED_TOLERANCE) & (np.abs(w) < CONVERGED_TOLERANCE)

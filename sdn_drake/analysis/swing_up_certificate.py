@@ -131,8 +131,7 @@ def simulate_hybrid(mode_of: Callable, laws, states, spec: PendulumSpec = GYM_PE
     laws = np.asarray(laws, dtype=float)
     x = np.array(states, dtype=float)
     dt = spec.control_period / substeps
-    a, b, c, limit = (spec.gravity_coefficient, spec.torque_coefficient, spec.damping,
-                      spec.torque_limit)
+    limit = spec.torque_limit
     first = np.full(len(x), math.inf)
     for k in range(int(round(horizon / spec.control_period)) + 1):
         modes = _modes(mode_of, x)
@@ -146,7 +145,7 @@ def simulate_hybrid(mode_of: Callable, laws, states, spec: PendulumSpec = GYM_PE
         theta, w = x[:, 0], x[:, 1]
 
         def f(th, om):
-            return om, -a * np.sin(th) + b * (u - c * om)
+            return om, spec.acceleration(th, om, u)
         for _ in range(substeps):
             theta, w = rk4_step(f, theta, w, dt)
         x = np.stack([theta, w], axis=1)
