@@ -14,8 +14,9 @@ from nbclient import NotebookClient
 EXAMPLES = Path(__file__).resolve().parent
 
 
-def execute(path: Path, workdir: Path, timeout: int = 900) -> nbformat.NotebookNode:
-    """Runs the notebook at ``path`` with ``workdir`` as its current folder; returns it."""
+def execute(path: Path, workdir: Path, timeout: int | None = 900) -> nbformat.NotebookNode:
+    """Runs the notebook at ``path`` with ``workdir`` as its current folder; returns it.
+    ``timeout``: seconds a cell may run (None: no limit)."""
     notebook = nbformat.read(path, as_version=4)
     NotebookClient(notebook, timeout=timeout, kernel_name="python3",
                    resources={"metadata": {"path": str(workdir)}}).execute()
