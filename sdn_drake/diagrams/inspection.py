@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.common.schema import Transform
-from pydrake.geometry import Box, Cylinder, MakeRenderEngineVtk, RenderEngineVtkParams, Sphere
+from pydrake.geometry import Box, Cylinder, Sphere
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.inverse_kinematics import InverseKinematics
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
@@ -23,7 +23,9 @@ from pydrake.solvers import Solve
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.sensors import CameraConfig, CameraInfo, RgbdSensor
+from pydrake.lcm import DrakeLcm
+from pydrake.systems.lcm import LcmBuses
+from pydrake.systems.sensors import ApplyCameraConfig, CameraConfig, CameraInfo, RgbdSensor
 from tqdm import tqdm
 
 from sdn_drake.demonstrations import Demonstrations
@@ -149,20 +151,14 @@ def camera_info(spec: InspectionSpec) -> CameraInfo:
 
 
 def add_camera(builder: DiagramBuilder, scene_graph, config: CameraConfig) -> RgbdSensor:
-    """An RgbdSensor fixed in the world as ``config`` describes, rendering with VTK.
-
-    (Drake's ApplyCameraConfig would also add LCM image publishing, which a pipeline that
-    records frames in-process does not want; the cameras themselves come from the config.)
-    """
-    if not scene_graph.HasRenderer(config.renderer_name):
-        scene_graph.AddRenderer(config.renderer_name,
-                                MakeRenderEngineVtk(RenderEngineVtkParams()))
-    color, depth = config.MakeCameras()
-    camera = builder.AddSystem(RgbdSensor(scene_graph.world_frame_id(),
-                                          config.X_PB.GetDeterministicValue(), color, depth))
-    camera.set_name(config.name)
-    builder.Connect(scene_graph.get_query_output_port(), camera.query_object_input_port())
-    return camera
+    """The RgbdSensor that Drake's ``ApplyCameraConfig`` builds from ``config`` (rendering with
+    VTK, added to ``scene_graph`` where missing), with LCM opted out: a bus on the null URL, so
+    that no image publisher is added (the pipelines read frames in-process). The builder must
+    hold the MultibodyPlant named "plant". It renders exactly the frames of a sensor built by
+    hand from ``config.MakeCameras()`` (checked on the inspection tour)."""
+    ApplyCameraConfig(config, builder, plant=builder.GetSubsystemByName("plant"),
+                      scene_graph=scene_graph, lcm=DrakeLcm(LcmBuses.kLcmUrlMemqNull))
+    return builder.GetSubsystemByName(f"rgbd_sensor_{config.name}")
 
 
 def project_to_image(points_world, spec: InspectionSpec = DEFAULT_INSPECTION) -> np.ndarray:
