@@ -18,8 +18,8 @@ from sdn_drake.files import mark_output_folder
 from sdn_drake.features import StateEncoderSpec
 from sdn_drake.laws import PidLawFamily
 from sdn_drake.models.io import save_model
-from sdn_drake.models.selection import (ModeCount, ModeSelectionConfig, choose_num_modes,
-                                        drop_unused_modes, episode_errors,
+from sdn_drake.models.selection import (FitProblem, ModeCount, ModeSelectionConfig,
+                                        choose_num_modes, drop_unused_modes, episode_errors,
                                         mean_and_standard_error, pooled_count,
                                         select_num_modes, split_episodes)
 from sdn_drake.demonstrations import DemonstrationError
@@ -93,9 +93,10 @@ def test_closed_loop_selection_scores_every_k_by_its_rollout_and_needs_one():
                                     patience=1)
     config = SdnConfig(num_modes=1, epochs=1)
     with pytest.raises(ValueError, match="needs a rollout"):
-        select_num_modes(demos, system.family, StateEncoderSpec(), config, selection)
-    result = select_num_modes(demos, system.family, StateEncoderSpec(), config, selection,
-                              rollout=_rollout_error_least_at_two_modes)
+        select_num_modes(FitProblem(demos, system.family, StateEncoderSpec()), config,
+                         selection)
+    result = select_num_modes(FitProblem(demos, system.family, StateEncoderSpec(),
+                                         _rollout_error_least_at_two_modes), config, selection)
     assert result.chosen == 2 and result.criterion == "closed_loop"
     assert [c.num_modes for c in result.curve] == [1, 2, 3]      # stops one K past the best
     assert [c.closed_loop_error for c in result.curve] == pytest.approx([2.0, 1.0, 2.0])
@@ -114,9 +115,9 @@ def test_closed_loop_selection_pools_the_splits_best_restarts():
     demos = testing_systems.demonstrations(system, 300, seed=3)
     selection = ModeSelectionConfig(criterion="closed_loop", max_modes=4, restarts=2,
                                     splits=2, patience=1)
-    result = select_num_modes(demos, system.family, StateEncoderSpec(),
-                              SdnConfig(num_modes=1, epochs=1), selection,
-                              rollout=_rollout_error_by_episode)
+    result = select_num_modes(FitProblem(demos, system.family, StateEncoderSpec(),
+                                         _rollout_error_by_episode),
+                              SdnConfig(num_modes=1, epochs=1), selection)
     held = np.array(result.heldout_episodes)
     assert result.splits == 2 and len(held) == len(set(held)) == 4     # disjoint splits
     assert result.heldout_samples == int(np.isin(demos.episode, held).sum())

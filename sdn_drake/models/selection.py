@@ -187,26 +187,59 @@ def num_parameters(model: torch.nn.Module) -> int:
     return int(sum(p.numel() for p in model.parameters() if p.requires_grad))
 
 
-def fit_and_score(train: Demonstrations, heldout: Demonstrations, everything: Demonstrations,
-                  family: PidLawFamily, encoder, config: SdnConfig, seed: int,
-                  min_usage: float, rollout: Callable | None = None) -> dict:
-    """One search fit (a worker job): trains on ``train``, scores on ``heldout`` (and, given
-    ``rollout``, in closed loop: ``rollout(model, heldout)``'s errors, one per held-out
-    episode, checked, and their mean); returns plain numbers (no model)."""
-    t0 = time.perf_counter()
-    model, history = train_sdn(train, family, encoder, config, seed)
-    heldout_nll = mean_negative_log_likelihood(model, TrainingData(heldout, family, encoder))
-    shares = usage(model, TrainingData(everything, family, encoder))
-    bic = 2 * len(train) * history["final_nll"] + num_parameters(model) * math.log(len(train))
-    errors = None
-    if rollout is not None:
-        errors = episode_errors(rollout(model, heldout), len(np.unique(heldout.episode)))
-    return {"num_modes": config.num_modes, "seed": seed, "train_nll": history["final_nll"],
-            "heldout_nll": heldout_nll, "heldout_samples": len(heldout),
-            "bic_per_sample": bic / len(train), "used_modes": int(np.sum(shares >= min_usage)),
-            "closed_loop_errors": errors,
-            "closed_loop_error": None if errors is None else float(np.mean(errors)),
-            "seconds": time.perf_counter() - t0}
+@dataclass(frozen=True)
+class FitProblem:
+    """What every fit of a K search and of identify's final fits learns from: the
+    demonstrations, the law family of every mode, the switch's encoder, and, where the task can
+    run a model on its plant, ``rollout(model, heldout)``: the closed-loop errors of a trained
+    SDN on the held-out episodes, one per episode (the ``closed_loop`` criterion needs it; any
+    criterion records it). Picklable (``rollout`` a module-level function or a
+    ``functools.partial`` of one), so that its fits run as worker jobs."""
+
+    demos: Demonstrations
+    family: PidLawFamily
+    encoder: object
+    rollout: Callable | None = None
+
+    def search_fit(self, train: Demonstrations, heldout: Demonstrations, config: SdnConfig,
+                   seed: int, min_usage: float) -> dict:
+        """One search fit (a worker job): trains on ``train``, scores on ``heldout`` (and, given
+        ``rollout``, in closed loop: its errors, checked, and their mean), counts the modes
+        that at least ``min_usage`` of all the demonstrations use; plain numbers (no model)."""
+        t0 = time.perf_counter()
+        model, history = train_sdn(train, self.family, self.encoder, config, seed)
+        heldout_nll = mean_negative_log_likelihood(model, TrainingData(heldout, self.family,
+                                                                       self.encoder))
+        shares = usage(model, TrainingData(self.demos, self.family, self.encoder))
+        bic = (2 * len(train) * history["final_nll"]
+               + num_parameters(model) * math.log(len(train)))
+        errors = None
+        if self.rollout is not None:
+            errors = episode_errors(self.rollout(model, heldout),
+                                    len(np.unique(heldout.episode)))
+        return {"num_modes": config.num_modes, "seed": seed, "train_nll": history["final_nll"],
+                "heldout_nll": heldout_nll, "heldout_samples": len(heldout),
+                "bic_per_sample": bic / len(train),
+                "used_modes": int(np.sum(shares >= min_usage)), "closed_loop_errors": errors,
+                "closed_loop_error": None if errors is None else float(np.mean(errors)),
+                "seconds": time.perf_counter() - t0}
+
+    def final_fit(self, config: SdnConfig, seed: int, min_usage: float, path: str) -> dict:
+        """One final fit of ``identify`` on all the demonstrations (a worker job): trained, its
+        unused modes dropped (:func:`drop_unused_modes`), saved to ``path``; its seed, marginal
+        NLL (nats/sample), modes kept, start and seconds. This module imports neither Drake's
+        analysis nor matplotlib, so a worker process stays small."""
+        from sdn_drake.config import config_to_dict
+        from sdn_drake.models.io import save_model
+        t0 = time.perf_counter()
+        model, history = train_sdn(self.demos, self.family, self.encoder, config, seed)
+        data = TrainingData(self.demos, self.family, self.encoder)
+        model, kept = drop_unused_modes(model, data, min_usage)
+        nll = mean_negative_log_likelihood(model, data)
+        save_model(model, path, {"seed": seed, "config": config_to_dict(config),
+                                 "seconds": history["seconds"], "modes_kept": kept})
+        return {"seed": seed, "nll": nll, "kept": kept, "start": history["start"],
+                "seconds": time.perf_counter() - t0}
 
 
 def episode_errors(errors, episodes: int) -> list[float]:
@@ -270,24 +303,21 @@ def _serial(function: Callable, jobs: Iterable[tuple]):
         yield function(*job)
 
 
-def select_num_modes(demos: Demonstrations, family: PidLawFamily, encoder, config: SdnConfig,
-                     selection: ModeSelectionConfig, seed: int = 0,
-                     map_jobs: Callable = _serial, on_count: Callable | None = None,
-                     rollout: Callable | None = None) -> ModeSelection:
-    """Fits K = 1, 2, ... (``selection.restarts`` seeds per split, seeds ``seed``,
-    ``seed + 1``, ... split after split) and returns the curve and the chosen K.
+def select_num_modes(problem: FitProblem, config: SdnConfig, selection: ModeSelectionConfig,
+                     seed: int = 0, map_jobs: Callable = _serial,
+                     on_count: Callable | None = None) -> ModeSelection:
+    """Fits K = 1, 2, ... of ``problem`` (``selection.restarts`` seeds per split, seeds
+    ``seed``, ``seed + 1``, ... split after split) and returns the curve and the chosen K.
 
     ``map_jobs(function, jobs)`` yields ``function(*job)`` in order (default: serially; the
-    pipeline passes its worker pool, so ``rollout`` must pickle: a module-level function or a
-    ``functools.partial`` of one). ``on_count(ModeCount)`` is called after each K.
-    ``rollout(model, heldout)`` (the closed-loop errors of a trained SDN on the held-out
-    episodes, one per episode) is needed by ``criterion="closed_loop"`` and recorded for any
-    criterion.
+    pipeline passes its worker pool, so the problem must pickle). ``on_count(ModeCount)`` is
+    called after each K.
     """
-    if selection.criterion == "closed_loop" and rollout is None:
+    if selection.criterion == "closed_loop" and problem.rollout is None:
         raise ValueError("ModeSelectionConfig.criterion 'closed_loop' needs a rollout (a task "
                          "that runs the model on its plant, as the suitcase pipeline does); "
                          "use 'heldout' or 'bic' here")
+    demos = problem.demos
     tolerance = (selection.closed_loop_standard_errors if selection.criterion == "closed_loop"
                  else selection.tolerance)
     restart_score = "closed_loop_error" if selection.criterion == "closed_loop" else "train_nll"
@@ -299,11 +329,11 @@ def select_num_modes(demos: Demonstrations, family: PidLawFamily, encoder, confi
         settings.num_modes, settings.epochs = k, epochs
         settings.init_candidates = max(settings.init_candidates, k)
         settings.mode_prior = None
-        jobs = [(train, heldout, demos, family, encoder, settings,
-                 seed + s * selection.restarts + r, selection.min_usage, rollout)
+        jobs = [(train, heldout, settings, seed + s * selection.restarts + r,
+                 selection.min_usage)
                 for s, (train, heldout, _) in enumerate(splits)
                 for r in range(selection.restarts)]
-        results = list(map_jobs(fit_and_score, jobs))
+        results = list(map_jobs(problem.search_fit, jobs))
         count = pooled_count(k, [results[s * selection.restarts:(s + 1) * selection.restarts]
                                  for s in range(len(splits))], restart_score)
         curve.append(count)
@@ -343,22 +373,3 @@ def drop_unused_modes(model: SwitchingDensityNetwork, data: TrainingData, min_us
             new_state[name] = value.clone()
     pruned.load_state_dict(new_state)
     return pruned.eval(), kept
-
-
-def fit_final(demos: Demonstrations, family, encoder, config: SdnConfig, seed: int,
-              min_usage: float, path: str) -> dict:
-    """One final fit of ``identify`` on all demonstrations: trained, its unused modes dropped
-    (:func:`drop_unused_modes`), saved to ``path``; its seed, marginal NLL (nats/sample),
-    modes kept, start and seconds. A worker job: this module imports neither Drake's analysis
-    nor matplotlib, so a worker process stays small."""
-    from sdn_drake.config import config_to_dict
-    from sdn_drake.models.io import save_model
-    t0 = time.perf_counter()
-    model, history = train_sdn(demos, family, encoder, config, seed)
-    data = TrainingData(demos, family, encoder)
-    model, kept = drop_unused_modes(model, data, min_usage)
-    nll = mean_negative_log_likelihood(model, data)
-    save_model(model, path, {"seed": seed, "config": config_to_dict(config),
-                             "seconds": history["seconds"], "modes_kept": kept})
-    return {"seed": seed, "nll": nll, "kept": kept, "start": history["start"],
-            "seconds": time.perf_counter() - t0}

@@ -31,7 +31,7 @@ from sdn_drake.laws import PARAMETER_NAMES
 from sdn_drake.linear_laws import LinearLawFamily, term_units
 from sdn_drake.models.initialisation import STRATEGY_TEXT, applicable_strategy
 from sdn_drake.models.selection import (MODES_FIELD, ModeSelection, ModeSelectionConfig,
-                                        checked_mode_count, fit_final, select_num_modes)
+                                        FitProblem, checked_mode_count, select_num_modes)
 from sdn_drake.model_files import PlantModelError
 from sdn_drake.models.training import SdnConfig
 from sdn_drake.plant_terms import joint_units
@@ -178,34 +178,35 @@ def _jobs_mapper(execution: ExecutionConfig, label: str | None):
     return map_jobs
 
 
-def select_stage(demos, family, encoder, config: IdentifyConfig, progress: bool,
+def select_stage(run: Run, problem: FitProblem, config: IdentifyConfig,
                  verbose: bool) -> ModeSelection:
     """K chosen from the data (the curve for the report); one line per K on stderr with
-    ``verbose``, and a progress bar of the fits with ``progress``."""
+    ``verbose``, and a progress bar of the fits where the run shows progress."""
     def report(count):
         if verbose:
             print(f"K = {count.num_modes}: held-out NLL {count.heldout_nll:.4f}, training "
                   f"{count.train_nll:.4f} nats/sample, {count.used_modes} modes used",
                   file=sys.stderr, flush=True)
-    mapper = _jobs_mapper(config.execution, "K search fits" if progress else None)
-    return select_num_modes(demos, family, encoder, config.sdn, config.selection, config.seed,
-                            mapper, report)
+    mapper = _jobs_mapper(config.execution, run.label("K search fits"))
+    return select_num_modes(problem, config.sdn, config.selection, config.seed, mapper, report)
 
 
-def fit_stage(demos, family, encoder, config: IdentifyConfig, num_modes: int,
-              checkpoints: Path, progress: bool) -> list[Restart]:
-    """``config.restarts`` fits with K modes on every demonstration; the chosen one (lowest
-    marginal NLL) is marked."""
+def fit_stage(run: Run, problem: FitProblem, config: IdentifyConfig,
+              num_modes: int) -> list[Restart]:
+    """``config.restarts`` fits with K modes on every demonstration, into ``checkpoints``; the
+    chosen one (lowest marginal NLL) is marked."""
+    demos = problem.demos
+    checkpoints = run.work / "checkpoints"
     checkpoints.mkdir()
     settings = copy.deepcopy(config.sdn)
     settings.num_modes = num_modes
     settings.init_candidates = max(settings.init_candidates, num_modes)
     settings.mode_prior = None
-    jobs = [(demos, family, encoder, settings, config.seed + r, config.selection.min_usage,
+    jobs = [(settings, config.seed + r, config.selection.min_usage,
              str(checkpoints / f"sdn_seed{config.seed + r}.npz"))
             for r in range(config.restarts)]
     rows = []
-    for fit in _jobs_mapper(config.execution, "fits" if progress else None)(fit_final, jobs):
+    for fit in _jobs_mapper(config.execution, run.label("fits"))(problem.final_fit, jobs):
         agreement = None
         if demos.teacher_mode is not None:
             policy = Policy(checkpoints / f"sdn_seed{fit['seed']}.npz")
@@ -508,14 +509,14 @@ def run_identify(demos: Demonstrations, family, out, config: IdentifyConfig | No
     for note in notes if verbose else ():
         print(f"note: {note}", file=sys.stderr, flush=True)
     with Run(out, config.execution, progress, force, inputs, pool=True) as run:
+        problem = FitProblem(demos, family, encoder)
         selection = None
         if config.modes == "auto":
             with run.stage("selection"):
-                selection = select_stage(demos, family, encoder, config, progress, verbose)
+                selection = select_stage(run, problem, config, verbose)
         num_modes = int(config.modes) if selection is None else selection.chosen
         with run.stage("fits"):
-            restarts = fit_stage(demos, family, encoder, config, num_modes,
-                                 run.work / "checkpoints", progress)
+            restarts = fit_stage(run, problem, config, num_modes)
         chosen = next(r for r in restarts if r.chosen)
         policy = Policy(run.keep(f"sdn_seed{chosen.seed}.npz"))
         doubts = doubts_stage(policy, demos, restarts, selection, run.work / "checkpoints",

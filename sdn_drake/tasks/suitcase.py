@@ -39,7 +39,7 @@ from sdn_drake.features import ImageEncoderSpec
 from sdn_drake.laws import PidLawFamily
 from sdn_drake.models.io import package_version, save_model
 from sdn_drake.models.selection import (MODES_FIELD, ModeSelection, ModeSelectionConfig,
-                                        checked_mode_count, select_num_modes)
+                                        FitProblem, checked_mode_count, select_num_modes)
 from sdn_drake.models.switching import TemperatureSchedule
 from sdn_drake.models.training import BaselineConfig, SdnConfig
 from sdn_drake.policy import Policy
@@ -505,8 +505,8 @@ def selection_stage(demos: Demonstrations, family: PidLawFamily,
     rollout = (functools.partial(heldout_tracking_errors, spec=spec, switch=config.switch,
                                  seed=config.seed)
                if config.selection.criterion == "closed_loop" else None)
-    return select_num_modes(demos, family, config.encoder, config.sdn, config.selection,
-                            config.seed, map_jobs, report, rollout)
+    return select_num_modes(FitProblem(demos, family, config.encoder, rollout), config.sdn,
+                            config.selection, config.seed, map_jobs, report)
 
 
 def score_restarts(checkpoints: Path, histories: dict, demos: Demonstrations,
