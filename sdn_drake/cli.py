@@ -303,10 +303,12 @@ def _analyse(args):
 
         analyse_plant_to_folder(args.checkpoint, args.plant, args.out, force=args.force)
     else:
+        from sdn_drake.analysis import PendulumAnalysisConfig
         from sdn_drake.tasks.stability import analyse_to_folder
 
         analyse_to_folder(args.checkpoint, args.out, force=args.force,
-                          swing_up_episodes=args.swing_up_episodes, seed=args.seed,
+                          config=PendulumAnalysisConfig(swing_up_episodes=args.swing_up_episodes,
+                                                        seed=args.seed),
                           progress=not args.no_progress)
     print(f"report: {args.out / 'stability.md'}")
 

@@ -20,6 +20,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from sdn_drake.checks import Checked, at_least, check_seed
 from sdn_drake.analysis.saturated_certificate import (
     CertificationFailed, SaturatedCertificateOptions, certify_saturated_balance,
     check_boundary_convergence, true_region_of_attraction, validate_decrease)
@@ -60,12 +61,32 @@ def switching_surface(mode_of: Callable, balance_mode: int, resolution: int = 40
     return states[edge.ravel()]
 
 
+@dataclass
+class PendulumAnalysisConfig(Checked):
+    """How much of the pendulum analysis runs (the same settings give the same numbers).
+
+    ``grid_resolution``: the R x R grid of theta_up in [-pi, pi] rad, theta_dot in [-8, 8] rad/s
+    over which the modes are mapped; ``boundary_samples``: certificate boundary states simulated
+    (continuous and at the zero-order hold); ``swing_up_episodes``: SDN swing-ups from
+    ``spec.sample_initial_states(swing_up_episodes, seed + 20_000)`` for the composition checks;
+    ``certificate``: the sums-of-squares search of the saturated balance loop.
+    """
+
+    grid_resolution: int = 201
+    boundary_samples: int = 32
+    swing_up_episodes: int = 100
+    seed: int = 0
+    certificate: SaturatedCertificateOptions = field(default_factory=SaturatedCertificateOptions)
+
+    def validate(self):
+        check_seed(self)
+        at_least(self, 2, "grid_resolution")
+        at_least(self, 1, "boundary_samples", "swing_up_episodes")
+
+
 def certify_hybrid_pendulum(mode_of: Callable, laws: Sequence, balance_mode: int,
                             rollout: Callable | None = None, spec: PendulumSpec = GYM_PENDULUM,
-                            episodes: int = 100, seed: int = 0, grid_resolution: int = 201,
-                            boundary_samples: int = 32,
-                            options: SaturatedCertificateOptions = SaturatedCertificateOptions(),
-                            ) -> HybridVerdict:
+                            config: PendulumAnalysisConfig | None = None) -> HybridVerdict:
     """The three parts and their verdicts.
 
     Args:
@@ -73,10 +94,13 @@ def certify_hybrid_pendulum(mode_of: Callable, laws: Sequence, balance_mode: int
         laws: (kp, kd) per mode; balance_mode: index of the balance mode.
         rollout: x0 -> object with ``states`` (T, 2) and ``modes`` (T,) at the control rate (e.g.
             ``PendulumClosedLoop(SdnController(policy)).rollout``); None skips the swing-ups.
-        episodes, seed: swing-ups from ``spec.sample_initial_states(episodes, seed + 20_000)``.
-        grid_resolution: the R x R grid of theta_up in [-pi, pi], theta_dot in [-8, 8].
-        boundary_samples: boundary states simulated (continuous and zero-order hold).
+        config: the grid, the boundary samples, the swing-ups and the SOS search (default:
+            ``PendulumAnalysisConfig()``).
     """
+    config = PendulumAnalysisConfig() if config is None else config
+    episodes, seed = config.swing_up_episodes, config.seed
+    grid_resolution, boundary_samples = config.grid_resolution, config.boundary_samples
+    options = config.certificate
     start = time.perf_counter()
     laws = [tuple(float(g) for g in law) for law in laws]
     kp, kd = laws[balance_mode]

@@ -25,7 +25,7 @@ from tqdm import tqdm
 from sdn_drake.analysis.certificates import (TAYLOR_DEGREE, TRUSTED_ANGLE, certified_area,
                                              check_certificate, region_of_attraction)
 from sdn_drake.analysis.composition import energy_effect, sequential_composition
-from sdn_drake.analysis.hybrid_certificate import certify_hybrid_pendulum
+from sdn_drake.analysis.hybrid_certificate import PendulumAnalysisConfig, certify_hybrid_pendulum
 from sdn_drake.analysis.stability import (classify, find_equilibrium, linearize_closed_loop,
                                           quiet_solver_logs)
 from sdn_drake.checkpoint import CheckpointError
@@ -136,18 +136,20 @@ def _cached(rollout):
 
 
 def analyse_pendulum_checkpoint(checkpoint, teacher_gains: tuple[float, float] | None = None,
-                                grid_resolution: int = 201, boundary_samples: int = 32,
-                                swing_up_episodes: int = 100, seed: int = 0,
+                                config: PendulumAnalysisConfig | None = None,
                                 spec: PendulumSpec = GYM_PENDULUM,
                                 progress: bool = False) -> dict:
-    """The whole analysis of one pendulum SDN checkpoint, as the dict of ``stability.json``."""
+    """The whole analysis of one pendulum SDN checkpoint, as the dict of ``stability.json``;
+    ``teacher_gains``: (kp, kd) of the teacher's balance law, compared with the learned one and
+    Drake's LQR; ``config``: how much runs (default ``PendulumAnalysisConfig()``)."""
+    config = PendulumAnalysisConfig() if config is None else config
     with quiet_solver_logs():
-        return _analyse(as_policy(checkpoint), teacher_gains, grid_resolution,
-                        boundary_samples, swing_up_episodes, seed, spec, progress)
+        return _analyse(as_policy(checkpoint), teacher_gains, config, spec, progress)
 
 
-def _analyse(policy, teacher_gains, grid_resolution, boundary_samples, swing_up_episodes, seed,
-             spec, progress) -> dict:
+def _analyse(policy, teacher_gains, config: PendulumAnalysisConfig, spec, progress) -> dict:
+    grid_resolution, boundary_samples = config.grid_resolution, config.boundary_samples
+    swing_up_episodes, seed = config.swing_up_episodes, config.seed
     check_pendulum_checkpoint(policy)
     _, _, grid = state_grid(grid_resolution)
     modes, certificates = [], {}
@@ -192,9 +194,7 @@ def _analyse(policy, teacher_gains, grid_resolution, boundary_samples, swing_up_
                                              rollout).to_dict()
         laws = [(m["parameters"]["kp"], m["parameters"]["kd"]) for m in modes]
         whole = certify_hybrid_pendulum(policy.mode, laws, balance, rollout, spec,
-                                        episodes=swing_up_episodes, seed=seed,
-                                        grid_resolution=grid_resolution,
-                                        boundary_samples=boundary_samples).to_dict()
+                                        config).to_dict()
     learned = None
     if balance is not None:
         learned = (modes[balance]["parameters"]["kp"], modes[balance]["parameters"]["kd"])

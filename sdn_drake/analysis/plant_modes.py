@@ -194,7 +194,7 @@ def region_of_attraction(model, policy: Policy, mode: int, equilibrium, seed: in
         result["reason"] = "no level of V could be certified for the cubic model"
         return result
     box = _box_level(p, MODEL_BOX)
-    level, saturated = _unsaturated_level(policy, mode, equilibrium, p, min(certified, box),
+    level, saturated = _unsaturated_level(policy, mode, (equilibrium, p), min(certified, box),
                                           seed)
     limited_by = "saturation" if saturated else "model box" if box < certified \
         else "sums of squares"
@@ -265,9 +265,11 @@ def _on_ellipse(direction, p, level):
     return direction * math.sqrt(level / float(direction @ p @ direction))
 
 
-def _unsaturated_level(policy, mode, equilibrium, p, level, seed, points: int = 400):
+def _unsaturated_level(policy, mode, ellipse, level, seed, points: int = 400):
     """(level, lowered): the largest level not above ``level`` at which the law does not
-    saturate on sampled points of the set's boundary (halved until none does)."""
+    saturate on sampled points of the boundary of the set {x: (x - x*)' P (x - x*) <= level}
+    (``ellipse``: x*, P), halved until none does."""
+    equilibrium, p = ellipse
     limits = policy.family.limit_vector
     if limits is None:
         return level, False

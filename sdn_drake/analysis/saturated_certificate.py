@@ -280,9 +280,10 @@ def _status(result) -> str:
     return str(result.get_solver_details().status)
 
 
-def _add_piece(prog, model: _Model, v: Polynomial, level, lam: Polynomial | None,
-               w_dot: Polynomial, constraints):
-    """Adds the piece's SOS condition; multipliers are new SOS polynomials (lam new if None)."""
+def _add_piece(prog, model: _Model, v: Polynomial, level, lam: Polynomial | None, piece):
+    """Adds the SOS condition of ``piece`` (its w_dot polynomial and its region's constraints);
+    multipliers are new SOS polynomials (lam new if None)."""
+    w_dot, constraints = piece
     total = model.options.lyapunov_degree + 2 * model.d
     if lam is None:
         lam, _ = prog.NewSosPolynomial(model.x, 2)
@@ -308,7 +309,7 @@ def _max_levels(model: _Model, v: Polynomial) -> dict:
         prog = MathematicalProgram()
         prog.AddIndeterminates(model.xr)
         level = prog.NewContinuousVariables(1, "level")[0]
-        _add_piece(prog, model, v, level, None, w_dot, constraints)
+        _add_piece(prog, model, v, level, None, (w_dot, constraints))
         prog.AddLinearCost(-level)
         prog.AddBoundingBoxConstraint(0.0, MAX_LEVEL, level)
         result = _solve(prog)
@@ -335,7 +336,7 @@ def _multipliers(model: _Model, v: Polynomial, level: float,
     for name, w_dot, constraints in model.pieces:
         prog = MathematicalProgram()
         prog.AddIndeterminates(model.xr)
-        lam = _add_piece(prog, model, v, level, None, w_dot, constraints)
+        lam = _add_piece(prog, model, v, level, None, (w_dot, constraints))
         result = _solve(prog)
         if statuses is not None:
             statuses[name] = _status(result)
@@ -381,7 +382,7 @@ def _improve(model: _Model, multipliers: dict, level: float,
     coeffs = prog.NewContinuousVariables(len(basis), "c")
     v = Polynomial({m: Expression(c) for m, c in zip(basis, coeffs)})
     for name, w_dot, constraints in model.pieces:
-        _add_piece(prog, model, v, level, multipliers[name], w_dot, constraints)
+        _add_piece(prog, model, v, level, multipliers[name], (w_dot, constraints))
     prog.AddSosConstraint(v - model.options.positivity * model.norm)
     prog.AddSosConstraint(v.EvaluatePartial(model.e, model.options.angle_bound) - level)
     values = model.scaled(targets)

@@ -87,8 +87,10 @@ def energy_interval(e_lo, e_hi, w_lo, w_hi, spec: PendulumSpec = GYM_PENDULUM):
             0.5 * spec.inertia * w2_hi + mgl2 * (c_hi - 1.0))
 
 
-def power_interval(kp, kd, e_lo, e_hi, w_lo, w_hi, spec: PendulumSpec = GYM_PENDULUM):
-    """Bounds of dE/dt = w (sat(kp e + kd w) - c w) (W) over cells (|e| <= pi, no wrap inside)."""
+def power_interval(kp, kd, cells, spec: PendulumSpec = GYM_PENDULUM):
+    """Bounds of dE/dt = w (sat(kp e + kd w) - c w) (W) over ``cells``: (e_lo, e_hi, w_lo,
+    w_hi) arrays (rad, rad/s; |e| <= pi, no wrap inside)."""
+    e_lo, e_hi, w_lo, w_hi = cells
     z = np.stack([kp * e_lo + kd * w_lo, kp * e_lo + kd * w_hi, kp * e_hi + kd * w_lo,
                   kp * e_hi + kd * w_hi])
     limit = spec.torque_limit
@@ -218,7 +220,7 @@ def certify_swing_up(mode_of: Callable, laws: Sequence, balance_mode: int,
         if mode == balance_mode:
             continue
         uses = np.any(seen == mode, axis=0)
-        p_lo, p_hi = power_interval(kp, kd, e_lo, e_hi, w_lo, w_hi, spec)
+        p_lo, p_hi = power_interval(kp, kd, (e_lo, e_hi, w_lo, w_hi), spec)
         ep_lo, ep_hi = _product(energy_lo, energy_hi, p_lo, p_hi)
         proved &= ~uses | (ep_hi <= 0.0)
         bad = uses & (ep_lo > 0.0)

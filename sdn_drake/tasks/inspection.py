@@ -231,10 +231,10 @@ def media_stage(work: Path, demos: Demonstrations, test: Demonstrations, closed:
 def figures_stage(work: Path, test: Demonstrations, goals: np.ndarray, spec: InspectionSpec):
     sdn = Policy(work / "sdn.npz")
     mdn = Policy(work / "checkpoints" / "mdn.npz")
-    figures.switching_sequence_figure(work / "switching_sequence.png", sdn, mdn, test.images,
-                                      test.teacher_mode, spec.control_period,
-                                      [c.name for c in spec.components],
-                                      [c.rgba[:3] for c in spec.components])
+    figures.switching_sequence_figure(work / "switching_sequence.png", sdn, mdn, test,
+                                      spec.control_period,
+                                      ([c.name for c in spec.components],
+                                       [c.rgba[:3] for c in spec.components]))
     figures.goals_in_image_figure(work / "goals_in_image.png", test.images[0], goals,
                                   sdn.mode_table, spec)
     figures.rollouts_in_image_figure(work / "rollouts_in_image.png", sdn, test.images,

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sdn_drake.analysis import PendulumAnalysisConfig
 from sdn_drake.checks import Checked, at_least, check_seed, non_negative
 from sdn_drake.config import config_to_dict
 from sdn_drake.demonstrations import Demonstrations
@@ -188,7 +189,8 @@ def _stability_job(checkpoint: str, out_dir: str, config: PendulumPipelineConfig
     return "stability", analyse_and_write(
         Policy(checkpoint), Path(out_dir), "sdn.npz",
         teacher_gains=(config.teacher.balance_kp, config.teacher.balance_kd),
-        swing_up_episodes=config.stability_episodes, seed=config.seed, progress=False)
+        config=PendulumAnalysisConfig(swing_up_episodes=config.stability_episodes,
+                                      seed=config.seed), progress=False)
 
 
 # --------------------------------------------------------------------------- stages
@@ -375,9 +377,11 @@ def figures_stage(work: Path, policy: Policy, chosen: RestartResult, histories: 
                                    for law in laws])
     mapping = {int(k): MODE_NAMES.index(v) for k, v in chosen.matching.items()}
     s_modes_as_teacher = np.vectorize(lambda m: mapping.get(int(m), -1))(policy.mode(grid))
-    figures.controller_response_figure(work / "controller_response.png", theta_up, theta_dot,
-                                       t_torque, t_modes, policy.action(grid)[:, 0],
-                                       s_modes_as_teacher, spec.torque_limit)
+    figures.controller_response_figure(
+        work / "controller_response.png", (theta_up, theta_dot),
+        figures.ControllerResponse(t_torque, t_modes),
+        figures.ControllerResponse(policy.action(grid)[:, 0], s_modes_as_teacher),
+        spec.torque_limit)
     figures.training_curves_figure(work / "training_curves.png", histories, chosen.seed)
     labels = [f"mode {k} ({chosen.matching.get(str(k), '?')})" for k in range(policy.num_modes)]
     figures.mode_usage_figure(work / "mode_usage.png", histories[chosen.seed]["mode_usage"],

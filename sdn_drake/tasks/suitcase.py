@@ -663,10 +663,10 @@ def figures_stage(work: Path, demos: Demonstrations, closed: Demonstrations,
     episode = closed.select(closed.episode == closed.episode[0])
     figures.lid_and_mode_figure(work / "lid_and_mode.png", first, episode, sdn,
                                 np.degrees(spec.opened_angle))
-    figures.switching_sequence_figure(work / "switching_sequence.png", sdn, mdn, first.images,
-                                      first.teacher_mode, spec.control_period,
-                                      ["under the lip", "opening"],
-                                      [figures.MODE_COLOURS(0), figures.MODE_COLOURS(2)])
+    figures.switching_sequence_figure(work / "switching_sequence.png", sdn, mdn, first,
+                                      spec.control_period,
+                                      (["under the lip", "opening"],
+                                       [figures.MODE_COLOURS(0), figures.MODE_COLOURS(2)]))
     names = ["goals_in_image.png", "lid_and_mode.png", "switching_sequence.png"]
     if selection is not None:
         figures.mode_count_figure(work / "mode_count.png",

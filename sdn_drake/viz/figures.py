@@ -6,6 +6,7 @@ touches a notebook's or a script's own plotting set-up; ``Figure.savefig`` rende
 
 import math
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from matplotlib import colormaps
@@ -27,32 +28,42 @@ def _save(fig: Figure, path: Path):
     fig.savefig(path, dpi=DPI)
 
 
-def _mode_map_panel(ax, theta_up, theta_dot, values, title, cmap, vmin, vmax):
+class ControllerResponse(NamedTuple):
+    """One controller over a (θ from upright, θ̇) grid (:func:`sdn_drake.pendulum.state_grid`):
+    its torque (N·m) and its mode (as the teacher's index) at every grid state, row by row."""
+
+    torque: np.ndarray
+    modes: np.ndarray
+
+
+def _mode_map_panel(ax, grid, values, title, scale: dict):
+    """``values`` over the (θ from upright, θ̇) ``grid`` (two axes, rad and rad/s), coloured by
+    ``scale`` (pcolormesh's cmap, vmin, vmax)."""
+    theta_up, theta_dot = grid
     image = ax.pcolormesh(theta_up, theta_dot, values.reshape(len(theta_dot), len(theta_up)),
-                          cmap=cmap, vmin=vmin, vmax=vmax, shading="auto")
+                          shading="auto", **scale)
     ax.set_title(title)
     ax.set_xlabel(r"$\theta$ from upright (rad)")
     return image
 
 
 # ------------------------------------------------------------------------------ pendulum
-def controller_response_figure(path, theta_up, theta_dot, teacher_torque, teacher_modes,
-                               sdn_torque, sdn_modes_as_teacher, torque_limit):
-    """The paper's Figure 1: teacher torque, teacher and SDN mode regions, SDN torque.
+def controller_response_figure(path, grid, teacher: ControllerResponse,
+                               sdn: ControllerResponse, torque_limit: float):
+    """The paper's Figure 1: teacher torque, teacher and SDN mode regions, SDN torque, over the
+    (θ from upright, θ̇) ``grid``; ``torque_limit`` in N·m.
 
-    ``sdn_modes_as_teacher`` are the SDN's modes mapped to the teacher's indices by the best
-    matching, so that colours correspond.
+    The SDN's modes are to be given as the teacher's indices (by the best matching), so that
+    colours correspond.
     """
     fig = Figure(figsize=(17, 4), constrained_layout=True)
     axes = fig.subplots(1, 4)
-    im = _mode_map_panel(axes[0], theta_up, theta_dot, teacher_torque,
-                         "(a) teacher torque (N·m)", "coolwarm", -torque_limit, torque_limit)
-    _mode_map_panel(axes[1], theta_up, theta_dot, teacher_modes, "(b) teacher modes",
-                    MODE_COLOURS, -0.5, 2.5)
-    _mode_map_panel(axes[2], theta_up, theta_dot, sdn_modes_as_teacher,
-                    "(c) SDN modes (matched)", MODE_COLOURS, -0.5, 2.5)
-    _mode_map_panel(axes[3], theta_up, theta_dot, sdn_torque, "(d) SDN torque (N·m)",
-                    "coolwarm", -torque_limit, torque_limit)
+    torque = dict(cmap="coolwarm", vmin=-torque_limit, vmax=torque_limit)
+    modes = dict(cmap=MODE_COLOURS, vmin=-0.5, vmax=2.5)
+    im = _mode_map_panel(axes[0], grid, teacher.torque, "(a) teacher torque (N·m)", torque)
+    _mode_map_panel(axes[1], grid, teacher.modes, "(b) teacher modes", modes)
+    _mode_map_panel(axes[2], grid, sdn.modes, "(c) SDN modes (matched)", modes)
+    _mode_map_panel(axes[3], grid, sdn.torque, "(d) SDN torque (N·m)", torque)
     axes[0].set_ylabel(r"$\dot\theta$ (rad/s)")
     fig.colorbar(im, ax=[axes[0], axes[3]], shrink=0.8)
     handles = [Rectangle((0, 0), 1, 1, color=MODE_COLOURS(i)) for i in range(3)]
@@ -183,10 +194,13 @@ def eigenvalue_figure(path, result: dict):
 
 
 # ------------------------------------------------------------------------------ inspection
-def switching_sequence_figure(path, sdn, mdn, test_images, teacher_modes, period: float,
-                              goal_names, goal_colours):
-    """The paper's Figure 5: SDN switch probabilities and MDN mixture weights along the test
-    sequence (time in s), with the teacher's goal; colours are the goals' components."""
+def switching_sequence_figure(path, sdn, mdn, frames, period: float, goals):
+    """The paper's Figure 5: SDN switch probabilities and MDN mixture weights along the
+    ``frames`` (Demonstrations with images; time in s at ``period`` s per frame), with the
+    teacher's goal (their ``teacher_mode``); ``goals``: (names, colours) of the goals, the
+    colours those of their components."""
+    test_images, teacher_modes = frames.images, frames.teacher_mode
+    goal_names, goal_colours = goals
     fig = Figure(figsize=(10, 6.5), constrained_layout=True)
     axes = fig.subplots(3, 1, sharex=True)
     times = np.arange(len(test_images)) * period

@@ -104,15 +104,16 @@ _OVERLAY_STYLE = ("position:fixed;left:8px;top:8px;z-index:10;padding:6px 10px;"
                   "font:13px/1.35 system-ui,sans-serif;color:#222;pointer-events:none")
 
 
-def _pendulum_overlay(title: str, labels, mode_names, colours, episodes, limit,
+def _pendulum_overlay(title: str, labels, legend, episodes, limit,
                       label_height: float) -> str:
-    """The legend, the clock and one live label per pendulum (its name, mode and torque), as
-    HTML + JS.
+    """The legend (``legend``: the modes' names and colours), the clock and one live label per
+    pendulum (its name, mode and torque), as HTML + JS.
 
     The labels follow Meshcat's animation clock (``viewer.animator``), so they stay in step when
     the user pauses or scrubs, and are placed over each pivot by projecting the point
     (x_i, 0, ``label_height``) m with the viewer's camera, so they follow orbiting and zooming.
     """
+    mode_names, colours = legend
     hexes = [to_hex(col) for col in colours]
     legend = " ".join(f'<span style="color:{h}">&#9632;</span> {html.escape(n)}'
                       for n, h in zip(mode_names, hexes))
@@ -289,7 +290,7 @@ def write_pendulum_replay(path, episodes: Sequence[Rollout], labels: Sequence[st
     fps = _frame_rate([e.times for e in checked])
 
     page = record_static_html(_draw_pendulums, checked, colours, torque_limit, rod_length, fps)
-    page = _inject_overlay(page, _pendulum_overlay(title, labels, mode_names, mode_colours,
+    page = _inject_overlay(page, _pendulum_overlay(title, labels, (mode_names, mode_colours),
                                                    checked, torque_limit, rod_length + 0.35))
     return _write_html(path, page)
 
@@ -307,9 +308,11 @@ def _frustum_segments(spec: InspectionSpec, depth: float = 1.2):
     return start, end
 
 
-def _draw_arm(meshcat: Meshcat, times, q, goal_points, modes, spec: InspectionSpec,
-              goal_colour, show_camera: bool):
-    """Builds the arm scene in ``meshcat`` and records the trajectory into its animation."""
+def _draw_arm(meshcat: Meshcat, track, goal_points, spec: InspectionSpec, goal_colour,
+              show_camera: bool):
+    """Builds the arm scene in ``meshcat`` and records ``track`` (times, joint positions and
+    active goal per time) into its animation."""
+    times, q, modes = track
     builder = DiagramBuilder()
     plant, scene_graph = add_arm_and_table(builder, spec)
     vis_params = MeshcatVisualizerParams()
@@ -371,7 +374,7 @@ def write_arm_replay(path, times, q, goals, modes, spec: InspectionSpec = DEFAUL
     modes = check_modes(modes, len(times), len(goals), "modes")
     goal_points = ToolKinematics()(goals)               # (K, 3) m, world frame
 
-    page = record_static_html(_draw_arm, times, q, goal_points, modes, spec, goal_colour,
+    page = record_static_html(_draw_arm, (times, q, modes), goal_points, spec, goal_colour,
                               show_camera)
     overlay = (f'<div id="sdn-overlay" style="{_OVERLAY_STYLE}"><b>{html.escape(title)}</b> '
                f'&mdash; {len(times)} frames, {times[-1] - times[0]:.1f} s; '
