@@ -259,7 +259,7 @@ def _options(args):
                           "--print-config runs without it)")
     if args.out is None:
         raise OutputFolderError("--out is required (the output folder)")
-    metrics = run_options_pipeline(args.task, args.checkpoint, args.out, config,
+    metrics = run_options_pipeline(config, args.checkpoint, args.out,
                                    progress=not args.no_progress, force=args.force,
                                    inputs=[args.config] if args.config else [])
     for line in summary_lines(metrics):

@@ -9,8 +9,8 @@ from sdn_drake.demonstrations import Demonstrations
 from sdn_drake.features import StateEncoderSpec
 from sdn_drake.evaluation import best_mode_matching, gain_relative_errors, mode_agreement
 from sdn_drake.laws import PidLawFamily
-from sdn_drake.models.initialisation import (applicable_strategy, initial_mode_parameters,
-                                            kmeans)
+from sdn_drake.models.initialisation import (LawSamples, applicable_strategy,
+                                            initial_mode_parameters, kmeans)
 from sdn_drake.models.training import SdnConfig, TrainingData, predict_modes, train_sdn
 
 GAIN_FAMILY = PidLawFamily(num_joints=1, learned=("kp", "kd", "log_noise"), action_limit=None)
@@ -118,8 +118,8 @@ def test_the_local_law_start_gives_the_same_bits_at_any_memory_address():
         def placed(tensor):
             buffer = torch.empty(tensor.numel() + offset, dtype=tensor.dtype)
             return buffer[offset:].view(tensor.shape).copy_(tensor)
-        starts.append(initial_mode_parameters(GAIN_FAMILY, placed(data.states),
-                                              placed(data.actions), 2, config,
-                                              torch.Generator().manual_seed(0)))
+        starts.append(initial_mode_parameters(
+            LawSamples(GAIN_FAMILY, placed(data.states), placed(data.actions)), 2, config,
+            torch.Generator().manual_seed(0)))
     for start in starts[1:]:
         assert torch.equal(start, starts[0])

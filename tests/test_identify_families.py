@@ -15,7 +15,7 @@ from sdn_drake.testing import systems as testing_systems
 from sdn_drake.demonstrations import DemonstrationError
 from sdn_drake.laws import PidLawFamily
 from sdn_drake.linear_laws import LinearLawFamily
-from sdn_drake.models.initialisation import (StartError, applicable_strategy,
+from sdn_drake.models.initialisation import (LawSamples, StartError, applicable_strategy,
                                              initial_mode_parameters)
 from sdn_drake.models.training import SdnConfig, TrainingData, train_sdn
 from sdn_drake.features import StateEncoderSpec
@@ -59,7 +59,7 @@ def test_gains_and_setpoints_start_from_local_affine_fits():
     demos, truth = _setpoint_demos()
     family = PidLawFamily(num_joints=1, learned=["kp", "kd", "reference", "log_noise"])
     data = TrainingData(demos, family, StateEncoderSpec())
-    start = initial_mode_parameters(family, data.states, data.actions, 2,
+    start = initial_mode_parameters(LawSamples(family, data.states, data.actions), 2,
                                     SdnConfig(num_modes=2), torch.Generator().manual_seed(0))
     start = start.numpy()[np.argsort(start.numpy()[:, 0])[::-1]]     # kp -3 first
     np.testing.assert_allclose(start[:, :3], truth, rtol=0.05, atol=0.02)

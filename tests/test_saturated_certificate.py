@@ -9,7 +9,7 @@ from sdn_drake.analysis.arm_certificate import certify_arm_goals
 from sdn_drake.analysis.saturated_certificate import (
     CertificationFailed, SaturatedCertificateOptions, certify_saturated_balance,
     check_boundary_convergence, true_region_of_attraction, validate_decrease)
-from sdn_drake.analysis.swing_up_certificate import certify_swing_up
+from sdn_drake.analysis.swing_up_certificate import SwitchingLaws, certify_swing_up
 from sdn_drake.pendulum import GYM_PENDULUM, PendulumSpec
 from sdn_drake.systems.teacher import BALANCE, EnergyTeacherGains, teacher_mode
 
@@ -83,15 +83,15 @@ def test_bad_input_is_rejected():
 def test_swing_up_energy_check_on_the_teacher():
     laws = [(0.0, TEACHER.pump_kd), (0.0, -TEACHER.spin_kd),
             (TEACHER.balance_kp, TEACHER.balance_kd)]
-    result = certify_swing_up(teacher_mode, laws, BALANCE, cells=60, simulation_grid=9,
-                              horizon=12.0)
+    result = certify_swing_up(SwitchingLaws(teacher_mode, laws, BALANCE), cells=60,
+                              simulation_grid=9, horizon=12.0)
     # the teacher switches pump/spin exactly at E = 0: no cell drives E the wrong way
     assert result.cells_violating == 0, result.reason
     # its pump law holds the hanging rest: an equilibrium outside the switch set, repelling
     assert any(f["repelling"] for f in result.fixed_points)
     # a pump law of the wrong sign must be caught
-    wrong = certify_swing_up(teacher_mode, [(0.0, -1.0)] + laws[1:], BALANCE, cells=60,
-                             simulation_grid=5, horizon=5.0)
+    wrong = certify_swing_up(SwitchingLaws(teacher_mode, [(0.0, -1.0)] + laws[1:], BALANCE),
+                             cells=60, simulation_grid=5, horizon=5.0)
     assert wrong.verdict == "failed" and wrong.cells_violating > 0
 
 

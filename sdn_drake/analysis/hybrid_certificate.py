@@ -7,7 +7,7 @@ Everything is taken as plain numbers and callables, so this runs on any checkpoi
     laws = [(float(policy.parameters(k)["kp"][0]), float(policy.parameters(k)["kd"][0]))
             for k in range(policy.num_modes)]
     rollout = PendulumClosedLoop(SdnController(policy)).rollout
-    verdict = certify_hybrid_pendulum(policy.mode, laws, balance_mode, rollout)
+    verdict = certify_hybrid_pendulum(SwitchingLaws(policy.mode, laws, balance_mode), rollout)
     json.dumps(verdict.to_dict())
 """
 
@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
+from typing import Callable
 
 import numpy as np
 
@@ -24,7 +24,7 @@ from sdn_drake.checks import Checked, at_least, check_seed
 from sdn_drake.analysis.saturated_certificate import (
     CertificationFailed, SaturatedCertificateOptions, certify_saturated_balance,
     check_boundary_convergence, true_region_of_attraction, validate_decrease)
-from sdn_drake.analysis.swing_up_certificate import certify_swing_up
+from sdn_drake.analysis.swing_up_certificate import SwitchingLaws, certify_swing_up
 from sdn_drake.pendulum import GYM_PENDULUM, PendulumSpec
 
 
@@ -84,20 +84,20 @@ class PendulumAnalysisConfig(Checked):
         at_least(self, 1, "boundary_samples", "swing_up_episodes")
 
 
-def certify_hybrid_pendulum(mode_of: Callable, laws: Sequence, balance_mode: int,
-                            rollout: Callable | None = None, spec: PendulumSpec = GYM_PENDULUM,
+def certify_hybrid_pendulum(controller: SwitchingLaws, rollout: Callable | None = None,
+                            spec: PendulumSpec = GYM_PENDULUM,
                             config: PendulumAnalysisConfig | None = None) -> HybridVerdict:
-    """The three parts and their verdicts.
+    """The three parts of ``controller`` (its mode map, laws and balance mode) and their
+    verdicts.
 
     Args:
-        mode_of: vectorised mode map, Drake states (N, 2) -> modes (N,).
-        laws: (kp, kd) per mode; balance_mode: index of the balance mode.
         rollout: x0 -> object with ``states`` (T, 2) and ``modes`` (T,) at the control rate (e.g.
             ``PendulumClosedLoop(SdnController(policy)).rollout``); None skips the swing-ups.
         config: the grid, the boundary samples, the swing-ups and the SOS search (default:
             ``PendulumAnalysisConfig()``).
     """
     config = PendulumAnalysisConfig() if config is None else config
+    mode_of, laws, balance_mode = controller
     episodes, seed = config.swing_up_episodes, config.seed
     grid_resolution, boundary_samples = config.grid_resolution, config.boundary_samples
     options = config.certificate
@@ -139,7 +139,7 @@ def certify_hybrid_pendulum(mode_of: Callable, laws: Sequence, balance_mode: int
                 f"boundary simulations or the dense V_dot check disagree with the SOS proof: "
                 f"{check.to_dict()}, {decrease}")}
     # --- swing-up
-    swing = certify_swing_up(mode_of, laws, balance_mode, spec)
+    swing = certify_swing_up(SwitchingLaws(mode_of, laws, balance_mode), spec)
     parts["swing_up"] = {"verdict": "failed" if swing.verdict == "failed" else (
         "certified" if "certified" in swing.verdict else "checked by simulation only"),
         "reason": swing.reason}

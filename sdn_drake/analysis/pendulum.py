@@ -26,6 +26,7 @@ from sdn_drake.analysis.certificates import (TAYLOR_DEGREE, TRUSTED_ANGLE, certi
                                              check_certificate, region_of_attraction)
 from sdn_drake.analysis.composition import energy_effect, sequential_composition
 from sdn_drake.analysis.hybrid_certificate import PendulumAnalysisConfig, certify_hybrid_pendulum
+from sdn_drake.analysis.swing_up_certificate import SwitchingLaws
 from sdn_drake.analysis.stability import (classify, find_equilibrium, linearize_closed_loop,
                                           quiet_solver_logs)
 from sdn_drake.checkpoint import CheckpointError
@@ -193,8 +194,8 @@ def _analyse(policy, teacher_gains, config: PendulumAnalysisConfig, spec, progre
                                              "composition swing-ups" if progress else None,
                                              rollout).to_dict()
         laws = [(m["parameters"]["kp"], m["parameters"]["kd"]) for m in modes]
-        whole = certify_hybrid_pendulum(policy.mode, laws, balance, rollout, spec,
-                                        config).to_dict()
+        whole = certify_hybrid_pendulum(SwitchingLaws(policy.mode, laws, balance), rollout,
+                                        spec, config).to_dict()
     learned = None
     if balance is not None:
         learned = (modes[balance]["parameters"]["kp"], modes[balance]["parameters"]["kd"])

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
+from typing import Callable, NamedTuple, Sequence
 
 import numpy as np
 
@@ -122,7 +122,18 @@ def _modes(mode_of, states) -> np.ndarray:
     return modes
 
 
-def simulate_hybrid(mode_of: Callable, laws, states, spec: PendulumSpec = GYM_PENDULUM,
+class SwitchingLaws(NamedTuple):
+    """A switching pendulum controller as plain numbers: ``mode_of``, its vectorised mode map
+    (Drake states (N, 2) -> modes (N,), e.g. ``policy.mode``); ``laws``, (kp, kd) per mode
+    (N m/rad, N m s/rad) on e = wrap(theta - pi) and theta_dot; ``balance_mode``, the index of
+    its balance mode."""
+
+    mode_of: Callable
+    laws: Sequence
+    balance_mode: int
+
+
+def simulate_hybrid(controller: SwitchingLaws, states, spec: PendulumSpec = GYM_PENDULUM,
                     horizon: float = 20.0, stop_mode: int | None = None,
                     substeps: int = 10) -> tuple[np.ndarray, np.ndarray]:
     """The hybrid loop at the control rate (modes and laws sampled every control period, held;
@@ -130,7 +141,8 @@ def simulate_hybrid(mode_of: Callable, laws, states, spec: PendulumSpec = GYM_PE
 
     Returns (final states (N, 2), time of the first sample in ``stop_mode`` (s, inf if none)).
     """
-    laws = np.asarray(laws, dtype=float)
+    mode_of = controller.mode_of
+    laws = np.asarray(controller.laws, dtype=float)
     x = np.array(states, dtype=float)
     dt = spec.control_period / substeps
     limit = spec.torque_limit
@@ -187,21 +199,19 @@ def _fixed_points(mode_of, laws, balance_mode, spec) -> list:
     return found
 
 
-def certify_swing_up(mode_of: Callable, laws: Sequence, balance_mode: int,
-                     spec: PendulumSpec = GYM_PENDULUM, speed_limit: float = 8.0,
-                     cells: int = 200, simulation_grid: int = 41,
+def certify_swing_up(controller: SwitchingLaws, spec: PendulumSpec = GYM_PENDULUM,
+                     speed_limit: float = 8.0, cells: int = 200, simulation_grid: int = 41,
                      horizon: float = 20.0) -> SwingUpCertificate:
-    """Energy certificate of the pump/spin modes on the strip |theta_dot| <= speed_limit.
+    """Energy certificate of the pump/spin modes of ``controller`` on the strip
+    |theta_dot| <= speed_limit; the balance mode's switch set is the target.
 
     Args:
-        mode_of: vectorised mode map, Drake states (N, 2) -> modes (N,) (e.g. ``policy.mode``).
-        laws: (kp, kd) per mode (N m/rad, N m s/rad) on e = wrap(theta - pi) and theta_dot.
-        balance_mode: index of the balance mode (its switch set is the target).
         spec: the pendulum; speed_limit: W (rad/s); cells: the interval grid is cells x cells;
         simulation_grid: the time bound is simulated from simulation_grid^2 starts;
         horizon: simulated time per start (s).
     """
-    laws = _check_inputs(laws, balance_mode, speed_limit)
+    mode_of, balance_mode = controller.mode_of, controller.balance_mode
+    laws = _check_inputs(controller.laws, balance_mode, speed_limit)
     if cells < 2 or simulation_grid < 2:
         raise ValueError("cells and simulation_grid must be >= 2")
     edges_e = np.linspace(-math.pi, math.pi, cells + 1)
@@ -234,7 +244,8 @@ def certify_swing_up(mode_of: Callable, laws: Sequence, balance_mode: int,
     start_w = np.linspace(-speed_limit, speed_limit, simulation_grid)
     ee, ww = (g.ravel() for g in np.meshgrid(start_e, start_w))
     starts = np.stack([ee + math.pi, ww], axis=1)
-    _, first = simulate_hybrid(mode_of, laws, starts, spec, horizon, balance_mode)
+    _, first = simulate_hybrid(controller._replace(laws=laws), starts, spec, horizon,
+                               balance_mode)
     reached = np.isfinite(first)
     fixed = _fixed_points(mode_of, laws, balance_mode, spec)
     n_violating = int(violating.sum())

@@ -49,7 +49,8 @@ from sdn_drake.checks import Checked, at_least, non_negative, positive
 from sdn_drake.demonstrations import Demonstrations
 from sdn_drake.features import StateEncoderSpec
 from sdn_drake.laws import PidLawFamily
-from sdn_drake.models.initialisation import check_settings, initial_mode_parameters
+from sdn_drake.models.initialisation import (LawSamples, check_settings,
+                                             initial_mode_parameters)
 from sdn_drake.models.networks import SwitchingDensityNetwork, table_log_likelihoods
 from sdn_drake.models.training import TrainingData, mean_negative_log_likelihood
 
@@ -149,8 +150,8 @@ def fit_mixture_of_experts(demos: Demonstrations, family: PidLawFamily,
         # The start rounded to float32: LAPACK's least squares (in the local fits) differ
         # between processes in the last bits, and EM, which converges slowly along the gate's
         # flat directions, would carry those differences into the 5th digit of the fit.
-        experts.copy_(initial_mode_parameters(family, data.states, data.actions, k, config,
-                                              generator).T.float().double())
+        experts.copy_(initial_mode_parameters(LawSamples(family, data.states, data.actions), k,
+                                              config, generator).T.float().double())
     likelihood_family = family if config.censored else dataclasses.replace(
         family, action_limit=None, action_limits=[])
     features = model.encoder.features(data.states).detach()

@@ -24,6 +24,7 @@ the family; no start falls back to another: one that cannot fit K laws raises
 """
 
 import math
+from typing import NamedTuple
 
 import torch
 
@@ -102,26 +103,36 @@ def applicable_strategy(family, requested: str) -> str:
     return requested
 
 
-def initial_mode_parameters(family, states, actions, num_modes: int, settings,
-                            generator: torch.Generator, law_inputs=None) -> torch.Tensor:
+class LawSamples(NamedTuple):
+    """The demonstrations as a start reads them: every mode's law family, the states (N, 2n)
+    and actions (N, m) as tensors, and the family's law inputs
+    (:class:`~sdn_drake.models.training.TrainingData`'s; needed by linear families and
+    integral terms, else None)."""
+
+    family: object
+    states: torch.Tensor
+    actions: torch.Tensor
+    law_inputs: object = None
+
+
+def initial_mode_parameters(samples: LawSamples, num_modes: int, settings,
+                            generator: torch.Generator) -> torch.Tensor:
     """(K, P) packed law parameters to start the bias-free layer from.
 
     ``settings`` holds ``init``, ``init_gain_std``, ``init_noise``, ``init_neighbours`` and
-    ``init_candidates`` (an :class:`~sdn_drake.models.training.SdnConfig`); ``law_inputs`` are
-    the family's (:class:`~sdn_drake.models.training.TrainingData`), needed by linear families
-    and integral terms. Raises StartError when the start cannot fit K laws.
+    ``init_candidates`` (an :class:`~sdn_drake.models.training.SdnConfig`). Raises StartError
+    when the start cannot fit K laws.
     """
+    family, states, actions, _ = samples
     strategy = applicable_strategy(family, settings.init)
     if isinstance(family, LinearLawFamily):
-        return _linear_start(family, states, actions, num_modes, settings, generator,
-                             law_inputs, strategy)
+        return _linear_start(samples, num_modes, settings, generator, strategy)
     n, k = family.num_joints, num_modes
     local = goals = None
-    if strategy == "local_fit":
-        local = local_law_fit(family, states, actions, k, settings, generator)
+    if strategy == "local_fit":        # gains about the samples' own references: no inputs
+        local = local_law_fit(samples._replace(law_inputs=None), k, settings, generator)
     elif strategy == "local_affine":
-        local = local_law_fit(family, states, actions, k, settings, generator, affine=True,
-                              law_inputs=law_inputs)
+        local = local_law_fit(samples, k, settings, generator, affine=True)
     elif strategy == "implied_goals":
         goals = goal_clusters(family, implied_references(family, states, actions), k,
                               generator)
@@ -375,11 +386,12 @@ def _too_few(fitted: int, num_modes: int, settings) -> StartError:
                       f"ask for init: random")
 
 
-def local_law_fit(family: PidLawFamily, states, actions, num_modes: int, settings,
-                  generator: torch.Generator, affine: bool = False, law_inputs=None):
-    """K gain dicts (with ``reference`` when ``affine``), each a law fitted around one of
-    ``init_candidates`` anchors and picked greedily to explain the most demonstrations;
-    StartError when fewer than K could be fitted."""
+def local_law_fit(samples: LawSamples, num_modes: int, settings, generator: torch.Generator,
+                  affine: bool = False):
+    """K gain dicts (with ``reference`` when ``affine``) of the samples' PID family, each a law
+    fitted around one of ``init_candidates`` anchors and picked greedily to explain the most
+    demonstrations; StartError when fewer than K could be fitted."""
+    family, states, actions, law_inputs = samples
     candidates, spreads = [], []
     for neighbours in _neighbourhoods(family, states, settings, generator):
         fit = _local_gain_fit(family, states, actions, neighbours, affine, law_inputs)
@@ -433,8 +445,8 @@ def _linear_mean(family: LinearLawFamily, law_inputs, weights: torch.Tensor):
     return law_mean(family, params, law_inputs)
 
 
-def _linear_start(family: LinearLawFamily, states, actions, num_modes, settings, generator,
-                  law_inputs, strategy):
+def _linear_start(samples: LawSamples, num_modes, settings, generator, strategy):
+    family, states, actions, _ = samples
     m, k = family.num_actions, num_modes
     noise_learned = "log_noise" in family.learned
     width = family.num_learned - (m if noise_learned else 0)
@@ -445,8 +457,7 @@ def _linear_start(family: LinearLawFamily, states, actions, num_modes, settings,
     elif strategy == "fixed_laws":
         table = torch.zeros(k, 0, dtype=states.dtype)
     else:
-        weights, spreads = _linear_local_fit(family, states, actions, k, settings, generator,
-                                             law_inputs)
+        weights, spreads = _linear_local_fit(samples, k, settings, generator)
         table = torch.stack(weights)
         noise = torch.stack(spreads).clamp_min(family.min_noise)
     if noise_learned:
@@ -454,13 +465,13 @@ def _linear_start(family: LinearLawFamily, states, actions, num_modes, settings,
     return table
 
 
-def _linear_local_fit(family: LinearLawFamily, states, actions, num_modes, settings, generator,
-                      law_inputs):
+def _linear_local_fit(samples: LawSamples, num_modes, settings, generator):
     """(K learned weight vectors (noise excluded), K per-actuator noise spreads): least-squares
     fits of the law on the unsaturated actions around anchors, the K that best explain the
     demonstrations picked greedily (:func:`_likelihood_cover`), refined by
     :func:`_refit_assigned`; each law's spread is that of its residuals on the samples it
     explains best (the noise's start)."""
+    family, states, actions, law_inputs = samples
     limits = family.limit_vector
     candidates, spreads = [], []
     for neighbours in _neighbourhoods(family, states, settings, generator):

@@ -19,7 +19,7 @@ from sdn_drake.demonstrations import DemonstrationError, Demonstrations
 from sdn_drake.laws import PidLawFamily
 from sdn_drake.models.encoders import StateEncoderSpec
 from sdn_drake.models.engine import fit
-from sdn_drake.models.initialisation import (applicable_strategy, check_settings,
+from sdn_drake.models.initialisation import (LawSamples, applicable_strategy, check_settings,
                                              initial_mode_parameters)
 from sdn_drake.models.networks import (TARGETS, MixtureDensityNetwork, Regressor,
                                        SwitchingDensityNetwork, law_log_likelihood,
@@ -258,7 +258,8 @@ def train_sdn(demos: Demonstrations, family: PidLawFamily, encoder=None,
         model.encoder.fit_normalisation(data.states)
     with torch.no_grad():
         model.mode_parameters.weight.copy_(initial_mode_parameters(
-            family, data.states, data.actions, k, config, generator, data.law_inputs).T)
+            LawSamples(family, data.states, data.actions, data.law_inputs), k, config,
+            generator).T)
     prior = (torch.full((k,), 1.0 / k, dtype=torch.float64) if config.mode_prior is None
              else torch.tensor(config.mode_prior, dtype=torch.float64))
 

@@ -11,6 +11,7 @@ scheduler. Needs the ``rl`` extra (gymnasium, stable-baselines3).
 
 import warnings
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 
@@ -67,6 +68,7 @@ class OptionsConfig(Checked):
 class PendulumOptionsConfig(OptionsConfig):
     """``sdn-drake options pendulum``: swing up with 1.5 N·m (see PendulumSwingUpTask)."""
 
+    name: ClassVar[str] = "pendulum"
     task: PendulumSwingUpTask = field(default_factory=PendulumSwingUpTask)
     # The DQN settings did best of those tried (docs/options.md); SAC reaches its best well
     # inside its budget.
@@ -91,6 +93,7 @@ class InspectionOptionsConfig(OptionsConfig):
     """``sdn-drake options inspection``: visit the components in a new order (see
     InspectionOrderTask)."""
 
+    name: ClassVar[str] = "inspection"
     task: InspectionOrderTask = field(default_factory=InspectionOrderTask)
     # One decision per second (hold 20); a long exploration, so that the late components'
     # options are tried too (docs/options.md).
@@ -111,7 +114,7 @@ class InspectionOptionsConfig(OptionsConfig):
         return cls(**settings)
 
 
-CONFIGS = {"pendulum": PendulumOptionsConfig, "inspection": InspectionOptionsConfig}
+CONFIGS = {config.name: config for config in (PendulumOptionsConfig, InspectionOptionsConfig)}
 
 
 # ------------------------------------------------------------------------------- stages
@@ -258,11 +261,12 @@ def compare(fixed: dict, learned: dict) -> dict:
             "verdict": verdicts}
 
 
-def run_options_pipeline(task_name: str, checkpoint, out, config: OptionsConfig | None = None,
-                         progress: bool = True, force: bool = False, inputs=()) -> dict:
-    """The whole run, written atomically to ``out``; returns metrics.json's content."""
+def run_options_pipeline(config: OptionsConfig, checkpoint, out, progress: bool = True,
+                         force: bool = False, inputs=()) -> dict:
+    """The whole run of ``config``'s task (``PendulumOptionsConfig()`` or
+    ``InspectionOptionsConfig()``, settings changed as wanted) on the modes of ``checkpoint``,
+    written atomically to ``out``; returns metrics.json's content."""
     from sdn_drake.tasks import options_report
-    config = CONFIGS[task_name]() if config is None else config
     config.check()
     policy = as_policy(checkpoint)
     check_checkpoint(policy, config)
@@ -274,7 +278,7 @@ def run_options_pipeline(task_name: str, checkpoint, out, config: OptionsConfig 
         learned = learners_stage(run, config, policy.path, replay_episode)
         comparison = compare(fixed, learned)
         episode = learned["scheduler"][0].pop("episode")
-        metrics = {"task": task_name, "checkpoint": str(policy.path),
+        metrics = {"task": config.name, "checkpoint": str(policy.path),
                    "config": config_to_dict(config), "check_env": environments,
                    "fixed": fixed, "learners": learned, "comparison": comparison,
                    "replay": {"episode": replay_episode, "return": episode["return"]},
