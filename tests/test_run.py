@@ -26,19 +26,20 @@ def test_a_run_times_its_stages_and_finishes_with_metrics_and_report(tmp_path):
         with run.stage("media"):
             pass
         result = _Result(1.5, run.timings)
-        run.finish(result, "# report\n")
+        run.finish(result, lambda: f"# report\n\n{sorted(run.timings)}\n")
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["value"] == 1.5
     assert list(metrics["timings"]) == ["training_s", "media_s", "total_s"]
     assert metrics["timings"]["total_s"] >= metrics["timings"]["training_s"] >= 0
-    assert (out / "report.md").read_text() == "# report\n"
+    # the report is rendered once the total is recorded, so that its times include it
+    assert (out / "report.md").read_text() == "# report\n\n['media_s', 'total_s', 'training_s']\n"
     assert not (out / "report.html").exists()          # no figure, animation or replay given
 
 
 def test_a_failed_run_leaves_the_previous_output(tmp_path):
     out = tmp_path / "run"
     with Run(out, progress=False) as run:
-        run.finish({"value": 1}, "first\n")
+        run.finish({"value": 1}, lambda: "first\n")
     with pytest.raises(RuntimeError, match="simulated"):
         with Run(out, progress=False) as run:
             (run.work / "metrics.json").write_text("half written")

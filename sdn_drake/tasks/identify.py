@@ -538,7 +538,7 @@ def run_identify(demos: Demonstrations, family, out, config: IdentifyConfig | No
             mode_agreement=chosen.mode_agreement, units=units(family, plant),
             stability=stability, demonstrations=demonstration_summary(demos),
             config=config_to_dict(config), timings=run.timings, provenance=provenance())
-        run.finish(result, identify_report(result, family, figure_names))
+        run.finish(result, lambda: identify_report(result, family, figure_names))
     result.policy = Policy(Path(out) / "sdn.npz")
     return result
 

@@ -295,7 +295,7 @@ def run_inspection_pipeline(out, config: InspectionPipelineConfig | None = None,
             data={"frames": len(demos), "train_frames": half, "test_frames": len(demos) - half,
                   "render_fps": render_fps, "image_size": spec.image_size},
             config=config_to_dict(config), timings=run.timings, provenance=provenance())
-        run.finish(result, reports.inspection_report(result, config), FIGURES, ANIMATIONS,
+        run.finish(result, lambda: reports.inspection_report(result, config), FIGURES, ANIMATIONS,
                    REPLAYS)
     return result
 

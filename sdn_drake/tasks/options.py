@@ -285,7 +285,7 @@ def run_options_pipeline(config: OptionsConfig, checkpoint, out, progress: bool 
                    "provenance": provenance()}
         options_report.write_figures(run.work, metrics)
         options_report.write_replay(run.work / "replay.html", policy, config.task, episode)
-        run.finish(metrics, options_report.report(metrics, policy),
+        run.finish(metrics, lambda: options_report.report(metrics, policy),
                    replays=options_report.REPLAYS)
     return metrics
 

@@ -472,7 +472,7 @@ def run_pendulum_pipeline(out, config: PendulumPipelineConfig | None = None,
             demonstrations=demonstration_summary(demos),
             stability={**stability_summary(stability), "grid_mode_agreement": grid_agreement},
             config=config_to_dict(config), timings=run.timings, provenance=provenance())
-        run.finish(result, reports.pendulum_report(result, config), FIGURES,
+        run.finish(result, lambda: reports.pendulum_report(result, config), FIGURES,
                    animations=[m for m in media if m[0].endswith(".gif")],
                    replays=[m for m in media if m[0].endswith(".html")])
     return result

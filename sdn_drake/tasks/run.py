@@ -109,17 +109,17 @@ class Run:
         shutil.copy(self.work / "checkpoints" / checkpoint, kept)
         return kept
 
-    def finish(self, result, report: str, figures=(), animations=(), replays=()):
-        """Records ``timings["total_s"]`` and writes metrics.json (``result``: a dict, or a
+    def finish(self, result, report: Callable[[], str], figures=(), animations=(), replays=()):
+        """Records ``timings["total_s"]``, then writes metrics.json (``result``: a dict, or a
         dataclass whose ``timings`` is this run's, written by its ``to_dict()`` where it has
-        one, else ``asdict``), report.md and, where any figure, animation or replay is given
-        (each a (file, caption) pair), report.html."""
+        one, else ``asdict``), report.md (``report()``'s text, rendered after the total is
+        recorded, so that the report's times include it) and, where any figure, animation or
+        replay is given (each a (file, caption) pair), report.html."""
         self.timings["total_s"] = time.perf_counter() - self._started
-        if hasattr(result, "to_dict"):
-            result = result.to_dict()
-        write_json(self.work / "metrics.json", asdict(result) if is_dataclass(result)
-                   else result)
-        write_text(self.work / "report.md", report)
+        metrics = result.to_dict() if hasattr(result, "to_dict") else result
+        write_json(self.work / "metrics.json", asdict(metrics) if is_dataclass(metrics)
+                   else metrics)
+        write_text(self.work / "report.md", report())
         if figures or animations or replays:
             write_html_report(self.work, figures=list(figures), animations=list(animations),
                               replays=list(replays))

@@ -774,7 +774,7 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
             opened_angle_deg=float(np.degrees(spec.opened_angle)),
             data=data_summary(recorded, demos, rounds, config, spec),
             config=config_to_dict(config), timings=run.timings, provenance=provenance())
-        run.finish(result, reports.suitcase_report(result, config))
+        run.finish(result, lambda: reports.suitcase_report(result, config))
     return result
 
 
