@@ -399,9 +399,9 @@ def doubts_stage(policy: Policy, demos: Demonstrations, restarts: list[Restart],
     for k in range(policy.num_modes):
         others = np.delete(noise, k, axis=0)
         if len(others) and np.any(noise[k] > NOISE_RATIO * np.median(others, axis=0)):
-            doubts.append(Doubt("noise", f"mode {k}'s noise {_numbers(noise[k])} is more than "
+            doubts.append(Doubt("noise", f"mode {k}'s noise {reports.numbers(noise[k])} is more than "
                                 f"{NOISE_RATIO:g} times the other modes' (median "
-                                f"{_numbers(np.median(others, axis=0))}): its law may be a "
+                                f"{reports.numbers(np.median(others, axis=0))}): its law may be a "
                                 f"poor fit, or several laws merged"))
         count = int(np.sum(modes == k))
         if count < SAMPLES_PER_PARAMETER * family.num_learned:
@@ -538,92 +538,6 @@ def run_identify(demos: Demonstrations, family, out, config: IdentifyConfig | No
             mode_agreement=chosen.mode_agreement, units=units(family, plant),
             stability=stability, demonstrations=demonstration_summary(demos),
             config=config_to_dict(config), timings=run.timings, provenance=provenance())
-        run.finish(result, lambda: identify_report(result, family, figure_names))
+        run.finish(result, lambda: reports.identify_report(result, family, figure_names))
     result.policy = Policy(Path(out) / "sdn.npz")
     return result
-
-
-def _numbers(values, digits: int = 4) -> str:
-    return ", ".join(f"{v:.{digits}g}" for v in np.ravel(values))
-
-
-def _law_table(result: IdentifyResult, family) -> list[str]:
-    u = result.units
-    if isinstance(family, LinearLawFamily):
-        terms = family.terms[:-1]
-        lines = [f"u = sum of weight x feature over the terms (PFL terms through the plant's "
-                 f"collocated partial feedback linearisation), clipped; u in {u['u']}, one "
-                 f"weight per actuator (joints {list(family.actuated_joints)}). Fixed: "
-                 f"{', '.join(family.fixed) or 'none'}.", "",
-                 "| mode | share | " + " | ".join(f"{t} ({u['terms'][t]})" for t in terms)
-                 + f" | noise ({u['noise']}) |", "|---|---|" + "---|" * (len(terms) + 1)]
-        for law in result.laws:
-            lines.append(f"| {law.mode} | {law.share:.3f} | "
-                         + " | ".join(_numbers(law.weights[t]) for t in terms)
-                         + f" | {_numbers(law.noise)} |")
-        return lines
-    lines = [f"Per joint; u = kp (q - reference) + kd v (+ ki integral), u in {u['u']}.", "",
-             f"| mode | share | kp ({u['kp']}) | kd ({u['kd']}) | reference ({u['reference']}) "
-             f"| noise ({u['noise']}) |", "|---|---|---|---|---|---|"]
-    for law in result.laws:
-        lines.append(f"| {law.mode} | {law.share:.3f} | {_numbers(law.kp)} | {_numbers(law.kd)} "
-                     f"| {_numbers(law.reference)} | {_numbers(law.noise)} |")
-    return lines
-
-
-def identify_report(result: IdentifyResult, family, figure_names) -> str:
-    """report.md: the law table (units), the start, doubts, mode usage, the K curve, restarts,
-    stability."""
-    linear = isinstance(family, LinearLawFamily)
-    kind = "linear-in-parameters" if linear else "PID"
-    learned = ", ".join(family.learned)
-    fixed = (", ".join(family.fixed) or "none") if linear else \
-        ", ".join(n for n in PARAMETER_NAMES if n not in family.learned)
-    actuators = (f"{family.num_actions} actuator(s) on joints {list(family.actuated_joints)}, "
-                 if linear else "")
-    lines = [f"# Identified hybrid {kind} controller", "",
-             f"Made by `sdn-drake identify` from {result.demonstrations['samples']} samples in "
-             f"{result.demonstrations['episodes']} episodes ({family.num_joints} joints, "
-             f"{actuators}{family.actuation} law, control period {family.dt} s). Learned per "
-             f"mode: {learned}; fixed: {fixed}.", "",
-             f"Start of the laws: **{result.start['strategy']}** "
-             f"({result.start['description']}).", ""]
-    lines += [f"Note: {note}." for note in result.notes] + ([""] if result.notes else [])
-    lines += ["## Doubts", ""]
-    lines += ([f"- **{d.kind}**: {d.message}" for d in result.doubts] if result.doubts else
-              ["None found (noise of each mode against the others', parameters the data "
-               "cannot determine, restarts that disagree, K at the search's cap, modes on "
-               "few samples)."])
-    lines += ["", f"## Laws ({result.num_modes} modes)", ""] + _law_table(result, family)
-    if result.selection is not None:
-        s = result.selection
-        dropped = ([f"The final fits at K = {s['chosen']} left "
-                    f"{s['chosen'] - result.num_modes} mode(s) unused (under "
-                    f"min_usage of the samples); the laws above are the {result.num_modes} "
-                    "used.", ""] if result.num_modes != s["chosen"] else [])
-        lines += ["", f"## Choosing K: K = {s['chosen']} (criterion: {s['criterion']}, "
-                  f"tolerance {s['tolerance']} nats/sample)", "", *dropped,
-                  f"{s['heldout_samples']} samples ({len(s['heldout_episodes'])} whole "
-                  f"episodes, or pieces of one, in {s['splits']} disjoint held-out set(s)) "
-                  "held out; each K scored by the best restart of each set by training NLL, "
-                  "pooled over the sets.", "",
-                  "| K | held-out NLL | training NLL | BIC / N | modes used |",
-                  "|---|---|---|---|---|"]
-        for c in s["curve"]:
-            lines.append(f"| {c['num_modes']} | {c['heldout_nll']:.4f} | {c['train_nll']:.4f} "
-                         f"| {c['bic_per_sample']:.4f} | {c['used_modes']} |")
-    lines += ["", "## Restarts (chosen by marginal NLL, no labels)", "",
-              "| seed | NLL (nats/sample) | modes kept | start | agreement with demonstrator "
-              "| chosen |", "|---|---|---|---|---|---|"]
-    for r in result.restarts:
-        agreement = "–" if r.mode_agreement is None else f"{r.mode_agreement:.4f}"
-        lines.append(f"| {r.seed} | {r.nll:.4f} | {r.modes_kept} | {r.start} | {agreement} | "
-                     f"{'yes' if r.chosen else ''} |")
-    if result.stability is not None:
-        lines += ["", "## Each mode held fixed on the plant (`stability.json`)", ""]
-        lines += reports.plant_stability_table(result.stability, family.num_joints)
-    lines += ["", "## Figures", ""] + [f"![{n}]({n})" for n in figure_names]
-    p = result.provenance
-    lines += ["", "---", "", f"Made by sdn-drake {p['sdn_drake']} (commit {p['commit']}) with "
-              f"drake {p['drake']}, torch {p['torch']}; the config is in `metrics.json`.", ""]
-    return "\n".join(lines)

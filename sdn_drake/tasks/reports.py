@@ -6,6 +6,10 @@ Physical numbers come from the specs (``GYM_PENDULUM``), never retyped here.
 from importlib import resources
 from string import Template
 
+import numpy as np
+
+from sdn_drake.laws import PARAMETER_NAMES
+from sdn_drake.linear_laws import LinearLawFamily
 from sdn_drake.pendulum import GYM_PENDULUM
 
 PAPER_TABLE_1 = {"teacher": (-0.812, 0.514), "sdn": (-0.857, 0.621), "fc": (-0.850, 0.538)}
@@ -561,4 +565,92 @@ def plant_stability_report(stability: dict, num_joints: int) -> str:
              f"{stability['joints']} joints, {stability['actuators']} actuators "
              f"({stability['actuation']}).", "", *plant_stability_table(stability, num_joints),
              "", stability["notes"], ""]
+    return "\n".join(lines)
+
+
+def numbers(values, digits: int = 4) -> str:
+    """Values as "1.234, 5.678" (``digits`` significant digits)."""
+    return ", ".join(f"{v:.{digits}g}" for v in np.ravel(values))
+
+
+def _identify_law_table(result, family) -> list[str]:
+    """identify's law table: one row per mode, the columns in the family's units."""
+    u = result.units
+    if isinstance(family, LinearLawFamily):
+        terms = family.terms[:-1]
+        lines = [f"u = sum of weight x feature over the terms (PFL terms through the plant's "
+                 f"collocated partial feedback linearisation), clipped; u in {u['u']}, one "
+                 f"weight per actuator (joints {list(family.actuated_joints)}). Fixed: "
+                 f"{', '.join(family.fixed) or 'none'}.", "",
+                 "| mode | share | " + " | ".join(f"{t} ({u['terms'][t]})" for t in terms)
+                 + f" | noise ({u['noise']}) |", "|---|---|" + "---|" * (len(terms) + 1)]
+        for law in result.laws:
+            lines.append(f"| {law.mode} | {law.share:.3f} | "
+                         + " | ".join(numbers(law.weights[t]) for t in terms)
+                         + f" | {numbers(law.noise)} |")
+        return lines
+    lines = [f"Per joint; u = kp (q - reference) + kd v (+ ki integral), u in {u['u']}.", "",
+             f"| mode | share | kp ({u['kp']}) | kd ({u['kd']}) | reference ({u['reference']}) "
+             f"| noise ({u['noise']}) |", "|---|---|---|---|---|---|"]
+    for law in result.laws:
+        lines.append(f"| {law.mode} | {law.share:.3f} | {numbers(law.kp)} | {numbers(law.kd)} "
+                     f"| {numbers(law.reference)} | {numbers(law.noise)} |")
+    return lines
+
+
+def identify_report(result, family, figure_names) -> str:
+    """report.md: the law table (units), the start, doubts, mode usage, the K curve, restarts,
+    stability."""
+    linear = isinstance(family, LinearLawFamily)
+    kind = "linear-in-parameters" if linear else "PID"
+    learned = ", ".join(family.learned)
+    fixed = (", ".join(family.fixed) or "none") if linear else \
+        ", ".join(n for n in PARAMETER_NAMES if n not in family.learned)
+    actuators = (f"{family.num_actions} actuator(s) on joints {list(family.actuated_joints)}, "
+                 if linear else "")
+    lines = [f"# Identified hybrid {kind} controller", "",
+             f"Made by `sdn-drake identify` from {result.demonstrations['samples']} samples in "
+             f"{result.demonstrations['episodes']} episodes ({family.num_joints} joints, "
+             f"{actuators}{family.actuation} law, control period {family.dt} s). Learned per "
+             f"mode: {learned}; fixed: {fixed}.", "",
+             f"Start of the laws: **{result.start['strategy']}** "
+             f"({result.start['description']}).", ""]
+    lines += [f"Note: {note}." for note in result.notes] + ([""] if result.notes else [])
+    lines += ["## Doubts", ""]
+    lines += ([f"- **{d.kind}**: {d.message}" for d in result.doubts] if result.doubts else
+              ["None found (noise of each mode against the others', parameters the data "
+               "cannot determine, restarts that disagree, K at the search's cap, modes on "
+               "few samples)."])
+    lines += ["", f"## Laws ({result.num_modes} modes)", ""] + _identify_law_table(result, family)
+    if result.selection is not None:
+        s = result.selection
+        dropped = ([f"The final fits at K = {s['chosen']} left "
+                    f"{s['chosen'] - result.num_modes} mode(s) unused (under "
+                    f"min_usage of the samples); the laws above are the {result.num_modes} "
+                    "used.", ""] if result.num_modes != s["chosen"] else [])
+        lines += ["", f"## Choosing K: K = {s['chosen']} (criterion: {s['criterion']}, "
+                  f"tolerance {s['tolerance']} nats/sample)", "", *dropped,
+                  f"{s['heldout_samples']} samples ({len(s['heldout_episodes'])} whole "
+                  f"episodes, or pieces of one, in {s['splits']} disjoint held-out set(s)) "
+                  "held out; each K scored by the best restart of each set by training NLL, "
+                  "pooled over the sets.", "",
+                  "| K | held-out NLL | training NLL | BIC / N | modes used |",
+                  "|---|---|---|---|---|"]
+        for c in s["curve"]:
+            lines.append(f"| {c['num_modes']} | {c['heldout_nll']:.4f} | {c['train_nll']:.4f} "
+                         f"| {c['bic_per_sample']:.4f} | {c['used_modes']} |")
+    lines += ["", "## Restarts (chosen by marginal NLL, no labels)", "",
+              "| seed | NLL (nats/sample) | modes kept | start | agreement with demonstrator "
+              "| chosen |", "|---|---|---|---|---|---|"]
+    for r in result.restarts:
+        agreement = "–" if r.mode_agreement is None else f"{r.mode_agreement:.4f}"
+        lines.append(f"| {r.seed} | {r.nll:.4f} | {r.modes_kept} | {r.start} | {agreement} | "
+                     f"{'yes' if r.chosen else ''} |")
+    if result.stability is not None:
+        lines += ["", "## Each mode held fixed on the plant (`stability.json`)", ""]
+        lines += plant_stability_table(result.stability, family.num_joints)
+    lines += ["", "## Figures", ""] + [f"![{n}]({n})" for n in figure_names]
+    p = result.provenance
+    lines += ["", "---", "", f"Made by sdn-drake {p['sdn_drake']} (commit {p['commit']}) with "
+              f"drake {p['drake']}, torch {p['torch']}; the config is in `metrics.json`.", ""]
     return "\n".join(lines)
