@@ -15,6 +15,11 @@ import numpy as np
 
 from sdn_drake.checks import Checked, at_least, one_of, positive, require
 
+TARGET_FRACTION = 0.9
+"""The options scheduler's target: this fraction of the best mean return any method found..."""
+BUDGET_RATIO = 10
+"""... within at most 1/BUDGET_RATIO of the environment steps the raw-action learner needs."""
+
 EVALUATION_SEED = 10_000
 """Evaluation episode i starts from ``reset(seed=EVALUATION_SEED + i)``; training episodes
 draw from the learner's own seed, so no evaluation start is trained on by design."""

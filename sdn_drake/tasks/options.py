@@ -18,17 +18,13 @@ import numpy as np
 from sdn_drake.checkpoint import CheckpointError
 from sdn_drake.checks import SEED_LIMIT, Checked, at_least, require
 from sdn_drake.config import config_to_dict
-from sdn_drake.gym.learners import LearnerConfig
+from sdn_drake.gym.learners import BUDGET_RATIO, TARGET_FRACTION, LearnerConfig
 from sdn_drake.gym.tasks import InspectionOrderTask, PendulumSwingUpTask
 from sdn_drake.systems.learned import as_policy
 from sdn_drake.tasks.common import provenance
 from sdn_drake.tasks.execution import ExecutionConfig
 from sdn_drake.tasks.run import Run
 
-TARGET_FRACTION = 0.9
-"""The options scheduler's target: this fraction of the best mean return any method found."""
-BUDGET_RATIO = 10
-"""... within at most 1/BUDGET_RATIO of the environment steps the raw-action learner needs."""
 
 
 def _learner(algorithm: str, steps: int, evaluate_every: int, hold: int = 1, **settings):

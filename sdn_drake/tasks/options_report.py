@@ -8,7 +8,7 @@ import numpy as np
 from matplotlib import colormaps
 from matplotlib.figure import Figure
 
-from sdn_drake.tasks.options import TARGET_FRACTION
+from sdn_drake.gym.learners import TARGET_FRACTION
 from sdn_drake.tasks.reports import markdown_table
 
 ROLE_NAMES = {"scheduler": "options scheduler", "raw": "raw-action learner"}
