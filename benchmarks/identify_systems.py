@@ -57,6 +57,7 @@ from sdn_drake.systems.teacher import EnergyTeacherGains
 from sdn_drake.tasks.execution import ExecutionConfig
 from sdn_drake.files import atomic_write
 from sdn_drake.tasks.common import provenance
+from sdn_drake.models.selection import FitProblem
 from sdn_drake.tasks.identify import IdentifyConfig, fit_stage, prepare_stage, run_identify
 from sdn_drake.tasks.inspection import (goals_recovered, inspection_sdn_config,
                                         per_frame_rmse_deg, record_tour)
@@ -81,8 +82,8 @@ def extra_restarts(system, demos, result, args, out: Path) -> list:
         return []
     demos, family, _ = prepare_stage(demos, system.family, system.model)
     settings = dataclasses.replace(config(args), seed=DEFAULT_RESTARTS, restarts=count)
-    return fit_stage(demos, family, settings.encoder, settings, result.num_modes,
-                     out / "extra_checkpoints", progress=False)
+    return fit_stage(FitProblem(demos, family, settings.encoder), settings, result.num_modes,
+                     out / "extra_checkpoints")
 
 
 def restart_accuracy(system, out: Path, restarts, demos) -> list[bool]:

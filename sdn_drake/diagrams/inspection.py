@@ -158,7 +158,9 @@ def add_camera(builder: DiagramBuilder, scene_graph, config: CameraConfig) -> Rg
     hand from ``config.MakeCameras()`` (checked on the inspection tour)."""
     ApplyCameraConfig(config, builder, plant=builder.GetSubsystemByName("plant"),
                       scene_graph=scene_graph, lcm=DrakeLcm(LcmBuses.kLcmUrlMemqNull))
-    return builder.GetSubsystemByName(f"rgbd_sensor_{config.name}")
+    camera = builder.GetSubsystemByName(f"rgbd_sensor_{config.name}")
+    camera.set_name(config.name)        # the name the sensor had before (``head_camera``)
+    return camera
 
 
 def project_to_image(points_world, spec: InspectionSpec = DEFAULT_INSPECTION) -> np.ndarray:

@@ -80,7 +80,9 @@ def run_jobs(function: Callable, jobs: Iterable[tuple], execution: ExecutionConf
     """Yields ``function(*job)`` for every job, in the order of ``jobs``, computed as
     ``execution`` says (one torch thread per job).
 
-    ``function`` must be a module-level function (it is sent to other processes by name). On
+    ``function`` must pickle: a module-level function (sent to other processes by name), or
+    a picklable callable such as a :class:`~sdn_drake.tasks.run.TrainingJob` or a bound method
+    of a picklable object (a :class:`~sdn_drake.models.selection.FitProblem`'s fits). On
     any exception in a job, KeyboardInterrupt or SystemExit (or the CLI's ``Interrupted``), the
     jobs not yet finished are cancelled and their processes ended before the exception
     propagates, so that a stopped pipeline leaves no process behind.

@@ -77,7 +77,7 @@ class IdentifyConfig(Checked):
         if self.selection.criterion == "closed_loop":
             raise ValueError("selection.criterion 'closed_loop' needs a closed loop of your plant "
                              "to score each K, which identify does not build; use 'heldout' or "
-                             "'bic', or call select_num_modes(..., rollout=...) from Python")
+                             "'bic', or give select_num_modes a FitProblem with a rollout from Python")
 
     @classmethod
     def quick(cls, **overrides) -> "IdentifyConfig":
@@ -191,12 +191,12 @@ def select_stage(run: Run, problem: FitProblem, config: IdentifyConfig,
     return select_num_modes(problem, config.sdn, config.selection, config.seed, mapper, report)
 
 
-def fit_stage(run: Run, problem: FitProblem, config: IdentifyConfig,
-              num_modes: int) -> list[Restart]:
-    """``config.restarts`` fits with K modes on every demonstration, into ``checkpoints``; the
-    chosen one (lowest marginal NLL) is marked."""
+def fit_stage(problem: FitProblem, config: IdentifyConfig, num_modes: int, checkpoints: Path,
+              label: str | None = None) -> list[Restart]:
+    """``config.restarts`` fits with K modes on every demonstration, saved into the new folder
+    ``checkpoints`` (a progress bar labelled ``label``, or none); the chosen one (lowest
+    marginal NLL) is marked."""
     demos = problem.demos
-    checkpoints = run.work / "checkpoints"
     checkpoints.mkdir()
     settings = copy.deepcopy(config.sdn)
     settings.num_modes = num_modes
@@ -206,7 +206,7 @@ def fit_stage(run: Run, problem: FitProblem, config: IdentifyConfig,
              str(checkpoints / f"sdn_seed{config.seed + r}.npz"))
             for r in range(config.restarts)]
     rows = []
-    for fit in _jobs_mapper(config.execution, run.label("fits"))(problem.final_fit, jobs):
+    for fit in _jobs_mapper(config.execution, label)(problem.final_fit, jobs):
         agreement = None
         if demos.teacher_mode is not None:
             policy = Policy(checkpoints / f"sdn_seed{fit['seed']}.npz")
@@ -516,7 +516,8 @@ def run_identify(demos: Demonstrations, family, out, config: IdentifyConfig | No
                 selection = select_stage(run, problem, config, verbose)
         num_modes = int(config.modes) if selection is None else selection.chosen
         with run.stage("fits"):
-            restarts = fit_stage(run, problem, config, num_modes)
+            restarts = fit_stage(problem, config, num_modes, run.work / "checkpoints",
+                                 run.label("fits"))
         chosen = next(r for r in restarts if r.chosen)
         policy = Policy(run.keep(f"sdn_seed{chosen.seed}.npz"))
         doubts = doubts_stage(policy, demos, restarts, selection, run.work / "checkpoints",

@@ -41,7 +41,7 @@ def footer(m: dict) -> str:
 
 def template(name: str) -> Template:
     """The report template ``templates/<name>`` of this package (``$field`` placeholders)."""
-    return Template(resources.files("sdn_drake.tasks").joinpath("templates", name)
+    return Template(resources.files("sdn_drake.tasks").joinpath(f"templates/{name}")
                     .read_text(encoding="utf-8"))
 
 

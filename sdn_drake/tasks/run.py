@@ -5,8 +5,9 @@ is checked, writable and with free space, before any work, and replaces the prev
 when the run succeeds), times its stages (``with run.stage("training"):`` adds the seconds to
 ``run.timings["training_s"]``), runs its jobs as the config's
 :class:`~sdn_drake.tasks.execution.ExecutionConfig` says, keeps the chosen restart as
-``sdn.npz``, and finishes with metrics.json, report.md and report.html. The tasks hold what they
-compute; this module holds how a run goes.
+``sdn.npz``, and finishes with metrics.json, report.md and, where the task has figures,
+animations or replays, report.html. The tasks hold what they compute; this module holds how a
+run goes.
 """
 
 import contextlib

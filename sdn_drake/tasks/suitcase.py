@@ -717,7 +717,8 @@ def trials_stage(run: Run, config: SuitcasePipelineConfig, spec: SuitcaseSpec,
         others = [r for r in rows if not r.chosen]
         jobs = [(str(run.work / "checkpoints" / f"sdn_seed{r.seed}.npz"), starts,
                  config.duration, spec, config.switch, trial_seed) for r in others]
-        finals = run.jobs(_trials_job, jobs, "closed loop, other restarts", unit="restart")
+        finals = list(run.jobs(_trials_job, jobs, "closed loop, other restarts",
+                               unit="restart"))
         for row, final in zip(others, finals):
             row.trial_successes = int(np.sum(np.array(final) > np.degrees(spec.opened_angle)))
         next(r for r in rows if r.chosen).trial_successes = loops["sdn"][0].successes
