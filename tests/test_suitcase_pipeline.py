@@ -17,6 +17,7 @@ from sdn_drake.policy import Policy
 from sdn_drake.systems import LawPolicyController, SdnController, controller_for
 from sdn_drake.tasks.execution import ExecutionConfig
 from sdn_drake.tasks import reports, suitcase
+from sdn_drake.tasks import run as run_module
 from sdn_drake.viz import figures
 from sdn_drake.tasks.suitcase import (CLOSED_LOOP_SEED_OFFSET, CORRECTION_SEED_OFFSET,
                                       CorrectionConfig, SuitcasePipelineConfig, chosen_restart,
@@ -111,8 +112,11 @@ def searched_sampled_corrected_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("suitcase_search") / "run"
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(suitcase, "controller_for", spy)
-        patch.setattr(suitcase, "run_jobs", lambda function, jobs, *_, **__: (
-            function(*job) for job in jobs))
+        # Every job in this process, so that the spy sees the controllers the jobs build
+        # (the K search's jobs run through the task, the others through its Run).
+        in_process = lambda function, jobs, *_, **__: (function(*job) for job in jobs)  # noqa: E731
+        patch.setattr(suitcase, "run_jobs", in_process)
+        patch.setattr(run_module, "run_jobs", in_process)
         result = run_suitcase_pipeline(out, config, progress=False)
     return out, result, config, built
 
