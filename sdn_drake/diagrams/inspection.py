@@ -10,7 +10,6 @@ as in the paper's section 4.2. The goals are found with Drake's ``InverseKinemat
 
 import functools
 import math
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -26,10 +25,10 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.lcm import DrakeLcm
 from pydrake.systems.lcm import LcmBuses
 from pydrake.systems.sensors import ApplyCameraConfig, CameraConfig, CameraInfo, RgbdSensor
-from tqdm import tqdm
 
 from sdn_drake.demonstrations import Demonstrations
 from sdn_drake.diagrams.assets import load_arm
+from sdn_drake.diagrams.episodes import EpisodeProbes, camera_image, output, run_episode
 from sdn_drake.laws import PidLawFamily
 
 JOINT_NAMES = ("torso_lift_joint", "r_shoulder_pan_joint", "r_shoulder_lift_joint",
@@ -274,36 +273,16 @@ def run_inspection(handles: InspectionDiagram, num_frames: int, initial_q=None,
     plant_context = handles.plant.GetMyMutableContextFromRoot(context)
     q0 = inspection_goals(spec)[-1] if initial_q is None else np.asarray(initial_q, float)
     handles.plant.SetPositions(plant_context, q0)
-    simulator.Initialize()
-    controller_context = handles.controller.GetMyContextFromRoot(context)
-    action_port = handles.controller.GetOutputPort("action")
-    mode_port = handles.controller.GetOutputPort("mode")
-    images, states, actions, modes = [], [], [], []
-    render_s, switches = 0.0, 0
-    total = num_frames if stop_after_switches is None else None
-    bar = tqdm(total=total, desc=progress, disable=progress is None, leave=False, unit="frame")
-    for k in range(num_frames + 1):
-        simulator.AdvanceTo(k * spec.control_period)
-        if k > 0:   # outputs now hold what was applied over [t_k-1, t_k)
-            actions.append(action_port.Eval(controller_context).copy())
-            modes.append(int(mode_port.Eval(controller_context)[0]))
-            bar.update()
-            switches += len(modes) > 1 and modes[-1] != modes[-2]
-            if stop_after_switches is not None and switches >= stop_after_switches:
-                break
-        if k == num_frames:
-            break
-        states.append(handles.plant.GetPositionsAndVelocities(plant_context).copy())
-        if record_images and handles.camera is not None:
-            start = time.perf_counter()
-            image = handles.camera.color_image_output_port().Eval(
-                handles.camera.GetMyContextFromRoot(context))
-            render_s += time.perf_counter() - start
-            images.append(np.array(image.data[:, :, :3], dtype=np.uint8))
-    bar.close()
-    count = len(actions)
-    return Demonstrations(np.array(states[:count]), np.array(actions),
+    probes = EpisodeProbes(
+        state=lambda: handles.plant.GetPositionsAndVelocities(plant_context),
+        action=output(handles.controller, "action", context),
+        mode=output(handles.controller, "mode", context),
+        image=camera_image(handles.camera, context)
+        if record_images and handles.camera is not None else None)
+    episode = run_episode(simulator, probes, spec.control_period, num_frames,
+                          stop_after_switches, progress)
+    count = len(episode)
+    return Demonstrations(episode.states, episode.actions,
                           np.arange(count) * spec.control_period, np.zeros(count, dtype=int),
-                          teacher_mode=np.array(modes),
-                          images=np.array(images[:count]) if images else None,
-                          metadata={"render_seconds": render_s})
+                          teacher_mode=episode.modes, images=episode.images,
+                          metadata={"render_seconds": episode.render_seconds})

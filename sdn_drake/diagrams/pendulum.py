@@ -13,10 +13,11 @@ from pydrake.common import RandomDistribution, RandomGenerator
 from pydrake.examples import PendulumPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import LogVectorOutput, RandomSource
+from pydrake.systems.primitives import RandomSource
 from tqdm import tqdm
 
 from sdn_drake.demonstrations import Demonstrations
+from sdn_drake.diagrams.episodes import EpisodeProbes, output, run_episode
 from sdn_drake.pendulum import GYM_PENDULUM, PendulumSpec
 
 # The simulator's default Runge-Kutta 3 integrator, with error control tightened to this.
@@ -78,15 +79,16 @@ class PendulumClosedLoop:
                 RandomDistribution.kGaussian, 1, spec.control_period))
             builder.Connect(self.noise_source.get_output_port(0),
                             controller.GetInputPort("noise"))
-        period = spec.control_period
-        self._state_log = LogVectorOutput(self.plant.get_state_output_port(), builder, period)
-        self._action_log = LogVectorOutput(controller.GetOutputPort("action"), builder, period)
-        self._mode_log = LogVectorOutput(controller.GetOutputPort("mode"), builder, period)
         self.diagram = builder.Build()
         self.simulator = Simulator(self.diagram)
         self.simulator.get_mutable_integrator().set_target_accuracy(PENDULUM_ACCURACY)
         self._generator = RandomGenerator(noise_seed)
         self._default_context = self.diagram.CreateDefaultContext()
+        context = self.simulator.get_mutable_context()
+        plant_context = self.plant.GetMyContextFromRoot(context)
+        self._probes = EpisodeProbes(
+            state=lambda: plant_context.get_continuous_state_vector().CopyToVector(),
+            action=output(controller, "action", context), mode=output(controller, "mode", context))
 
     def rollout(self, initial_state, steps: int | None = None) -> Rollout:
         """Simulates one episode of ``steps`` control periods from a Drake state [theta, theta_dot]."""
@@ -103,17 +105,9 @@ class PendulumClosedLoop:
         if self.noise_source is not None:
             self.noise_source.SetRandomContext(
                 self.noise_source.GetMyMutableContextFromRoot(context), self._generator)
-        for log in (self._state_log, self._action_log, self._mode_log):
-            log.FindMutableLog(context).Clear()
-        self.simulator.Initialize()
-        self.simulator.AdvanceTo(steps * self.spec.control_period)
-        # A logger publishes at t_k before the controller's update at t_k, so it records the
-        # state at t_k but the action held over [t_k-1, t_k): shift actions and modes by one.
-        states = self._state_log.FindLog(context).data().T[:steps]
-        actions = self._action_log.FindLog(context).data()[0, 1:steps + 1]
-        modes = self._mode_log.FindLog(context).data()[0, 1:steps + 1].astype(int)
-        times = np.arange(steps) * self.spec.control_period
-        return Rollout(times, states.copy(), actions.copy(), modes)
+        episode = run_episode(self.simulator, self._probes, self.spec.control_period, steps)
+        return Rollout(np.arange(steps) * self.spec.control_period, episode.states,
+                       episode.actions[:, 0], episode.modes)
 
 
 def evaluate_closed_loop(controller, initial_states, spec: PendulumSpec = GYM_PENDULUM,

@@ -10,9 +10,8 @@ input and an ``action`` output (any
 learned ``SdnController``) to the plant: efforts straight into the actuation port, or, for a
 family with ``actuation: acceleration``, through Drake's ``InverseDynamics``; ``build_loop``
 does the same for any plant system with a state output and an actuation input (Drake's
-``AcrobotPlant``, say). State, action and mode are logged with ``LogVectorOutput``;
-:func:`record_episodes` turns the logs into Demonstrations with
-:func:`~sdn_drake.demonstrations.from_drake_logs`.
+``AcrobotPlant``, say). :func:`record_episodes` samples state, action and mode every control
+period into Demonstrations (:func:`~sdn_drake.diagrams.episodes.run_episode`).
 """
 
 from dataclasses import dataclass
@@ -22,10 +21,10 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import LogVectorOutput
 from tqdm import tqdm
 
-from sdn_drake.demonstrations import Demonstrations, from_drake_logs
+from sdn_drake.demonstrations import Demonstrations
+from sdn_drake.diagrams.episodes import EpisodeProbes, run_episode
 from sdn_drake.linear_laws import LinearLawFamily
 from sdn_drake.model_files import PlantModelError, add_model
 
@@ -115,9 +114,7 @@ class PlantLoop:
     diagram: object
     plant: object                   # a MultibodyPlant, or any plant system
     controller: object
-    state_logger: object
-    action_logger: object
-    mode_logger: object
+    state_port: object              # the plant's state output [q, v] fed to the controller
     period: float
 
 
@@ -134,57 +131,54 @@ def new_plant_builder(model, family=None):
 
 
 def build_plant_loop(model, controller, family) -> PlantLoop:
-    """Diagram: the plant of ``model`` <- ``controller`` (sampled every ``controller.period``),
-    with the state, action and mode logged at every simulator step."""
+    """Diagram: the plant of ``model`` <- ``controller`` (sampled every ``controller.period``)."""
     builder, plant = new_plant_builder(model, family)
     builder.AddSystem(controller)
     connect_actuation(builder, plant, family, controller.action_output_port)
-    return _logged_loop(builder, plant, plant.get_state_output_port(), controller)
+    return _closed_loop(builder, plant, plant.get_state_output_port(), controller)
 
 
 def build_loop(plant, controller, state_port=None, actuation_port=None) -> PlantLoop:
     """Diagram: any plant system (continuous state [q, v], e.g. Drake's ``AcrobotPlant``) <-
-    ``controller``, logged as :func:`build_plant_loop`'s; the ports default to the plant's
-    input and output port 0."""
+    ``controller``; the ports default to the plant's input and output port 0."""
     builder = DiagramBuilder()
     builder.AddSystem(plant)
     plant.set_name("plant")
     builder.AddSystem(controller)
     builder.Connect(controller.action_output_port,
                     plant.get_input_port(0) if actuation_port is None else actuation_port)
-    return _logged_loop(builder, plant, plant.get_output_port(0) if state_port is None
+    return _closed_loop(builder, plant, plant.get_output_port(0) if state_port is None
                         else state_port, controller)
 
 
-def _logged_loop(builder, plant, state_port, controller) -> PlantLoop:
+def _closed_loop(builder, plant, state_port, controller) -> PlantLoop:
     builder.Connect(state_port, controller.state_input_port)
-    loggers = [LogVectorOutput(port, builder) for port in
-               (state_port, controller.action_output_port, controller.mode_output_port)]
-    for logger, name in zip(loggers, ("state_log", "action_log", "mode_log")):
-        logger.set_name(name)
-    return PlantLoop(builder.Build(), plant, controller, *loggers, controller.period)
+    return PlantLoop(builder.Build(), plant, controller, state_port, controller.period)
 
 
 def simulate_episode(loop: PlantLoop, initial_state, steps: int, simulator=None):
-    """Runs ``loop`` from ``initial_state`` [q, v] for ``steps`` control periods and returns
-    (demonstrations of the episode, the simulator for reuse)."""
+    """Runs ``loop`` from ``initial_state`` [q, v] for ``steps`` control periods
+    (:func:`~sdn_drake.diagrams.episodes.run_episode`) and returns (demonstrations of the
+    episode, the simulator for reuse)."""
     if simulator is None:
         simulator = Simulator(loop.diagram)
         simulator.get_mutable_integrator().set_target_accuracy(PLANT_ACCURACY)
     context = simulator.get_mutable_context()
     context.SetTime(0.0)
     loop.diagram.SetDefaultContext(context)
-    loop.plant.GetMyMutableContextFromRoot(context).SetContinuousState(
-        np.asarray(initial_state, dtype=float))
-    for logger in (loop.state_logger, loop.action_logger, loop.mode_logger):
-        logger.FindMutableLog(context).Clear()
-    simulator.Initialize()
-    # (The step that ends at the last sample logs the action held up to it: no further.)
-    simulator.AdvanceTo(steps * loop.period)
-    logs = [logger.FindLog(context) for logger in
-            (loop.state_logger, loop.action_logger, loop.mode_logger)]
-    demos = from_drake_logs(logs[0], logs[1], loop.period, mode_log=logs[2])
-    return demos.select(slice(0, steps)), simulator
+    plant_context = loop.plant.GetMyMutableContextFromRoot(context)
+    plant_context.SetContinuousState(np.asarray(initial_state, dtype=float))
+    state_context = loop.state_port.get_system().GetMyContextFromRoot(context)
+    controller_context = loop.controller.GetMyContextFromRoot(context)
+    probes = EpisodeProbes(
+        state=lambda: loop.state_port.Eval(state_context),
+        action=lambda: loop.controller.action_output_port.Eval(controller_context),
+        mode=lambda: loop.controller.mode_output_port.Eval(controller_context))
+    episode = run_episode(simulator, probes, loop.period, steps)
+    demos = Demonstrations(episode.states, episode.actions, np.arange(steps) * loop.period,
+                           np.zeros(steps, dtype=int), episode.modes,
+                           metadata={"period": loop.period})
+    return demos, simulator
 
 
 def record_episodes(loop: PlantLoop, initial_states, steps: int, progress: str | None = None,

@@ -45,7 +45,6 @@ Choices (and why):
 
 import functools
 import math
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -66,6 +65,7 @@ from tqdm import tqdm
 
 from sdn_drake.demonstrations import Demonstrations
 from sdn_drake.diagrams.assets import load_arm, parser_for
+from sdn_drake.diagrams.episodes import EpisodeProbes, camera_image, output, run_episode
 from sdn_drake.diagrams.inspection import (DEFAULT_INSPECTION, JOINT_NAMES, add_camera,
                                            camera_config)
 from sdn_drake.laws import PidLawFamily
@@ -534,8 +534,8 @@ class SuitcaseRunner:
         self.context = self.simulator.get_mutable_context()
         self.plant_context = handles.plant.GetMyMutableContextFromRoot(self.context)
         self.controller_context = handles.controller.GetMyMutableContextFromRoot(self.context)
-        self._action = handles.controller.GetOutputPort("action")
-        self._phase = handles.controller.GetOutputPort(phase_port)
+        self._action = output(handles.controller, "action", self.context)
+        self._phase = output(handles.controller, phase_port, self.context)
 
     def reset(self, q_arm, lid_angle: float = 0.0):
         """Default context at t = 0, the arm at rest at ``q_arm`` and the lid at
@@ -561,33 +561,19 @@ class SuitcaseRunner:
         """
         h = self.handles
         period = h.spec.control_period
-        record_images = record_images and h.camera is not None
-        camera_context = h.camera.GetMyContextFromRoot(self.context) if record_images else None
-        self.simulator.Initialize()
-        images, states, actions, lids, phases = [], [], [], [], []
-        sim_s = render_s = 0.0
-        for k in range(num_frames + 1):
-            start = time.perf_counter()
-            self.simulator.AdvanceTo(k * period)
-            sim_s += time.perf_counter() - start
-            if k > 0:   # the outputs now hold what was applied over [t_k-1, t_k)
-                actions.append(self._action.Eval(self.controller_context).copy())
-                phases.append(int(round(self._phase.Eval(self.controller_context)[0])))
-            if k == num_frames:
-                break
-            states.append(h.plant.GetPositionsAndVelocities(self.plant_context, h.arm).copy())
-            lids.append(float(h.plant.GetPositions(self.plant_context, h.suitcase)[0]))
-            if record_images:
-                start = time.perf_counter()
-                image = h.camera.color_image_output_port().Eval(camera_context)
-                render_s += time.perf_counter() - start
-                images.append(np.array(image.data[:, :, :3], dtype=np.uint8))
-        return Demonstrations(np.array(states), np.array(actions),
-                              np.arange(num_frames) * period, np.full(num_frames, episode),
-                              teacher_mode=np.array(phases),
-                              images=np.array(images) if images else None,
-                              metadata={"sim_seconds": sim_s, "render_seconds": render_s},
-                              extras={LID_ANGLE: np.array(lids)})
+        probes = EpisodeProbes(
+            state=lambda: h.plant.GetPositionsAndVelocities(self.plant_context, h.arm),
+            action=self._action, mode=self._phase,
+            image=camera_image(h.camera, self.context)
+            if record_images and h.camera is not None else None,
+            extras={LID_ANGLE: lambda: h.plant.GetPositions(self.plant_context, h.suitcase)[0]})
+        sampled = run_episode(self.simulator, probes, period, num_frames)
+        return Demonstrations(sampled.states, sampled.actions, np.arange(num_frames) * period,
+                              np.full(num_frames, episode), teacher_mode=sampled.modes,
+                              images=sampled.images,
+                              metadata={"sim_seconds": sampled.sim_seconds,
+                                        "render_seconds": sampled.render_seconds},
+                              extras=sampled.extras)
 
 
 def concatenate(recordings: list[Demonstrations]) -> Demonstrations:
