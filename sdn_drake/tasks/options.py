@@ -21,6 +21,7 @@ from sdn_drake.config import config_to_dict
 from sdn_drake.gym.learners import BUDGET_RATIO, TARGET_FRACTION, LearnerConfig
 from sdn_drake.gym.tasks import InspectionOrderTask, PendulumSwingUpTask
 from sdn_drake.systems.learned import as_policy
+from sdn_drake.tasks import reports
 from sdn_drake.tasks.common import provenance
 from sdn_drake.tasks.execution import ExecutionConfig
 from sdn_drake.tasks.run import Run
@@ -257,12 +258,17 @@ def compare(fixed: dict, learned: dict) -> dict:
             "verdict": verdicts}
 
 
+REPLAYS = [("replay.html", "The options scheduler on one evaluation episode, the active option "
+            "shown")]
+
+
 def run_options_pipeline(config: OptionsConfig, checkpoint, out, progress: bool = True,
                          force: bool = False, inputs=()) -> dict:
     """The whole run of ``config``'s task (``PendulumOptionsConfig()`` or
     ``InspectionOptionsConfig()``, settings changed as wanted) on the modes of ``checkpoint``,
     written atomically to ``out``; returns metrics.json's content."""
-    from sdn_drake.tasks import options_report
+    from sdn_drake.viz.figures import learning_curves_figure
+    from sdn_drake.viz.replay import write_options_replay
     config.check()
     policy = as_policy(checkpoint)
     check_checkpoint(policy, config)
@@ -279,10 +285,9 @@ def run_options_pipeline(config: OptionsConfig, checkpoint, out, progress: bool 
                    "fixed": fixed, "learners": learned, "comparison": comparison,
                    "replay": {"episode": replay_episode, "return": episode["return"]},
                    "provenance": provenance()}
-        options_report.write_figures(run.work, metrics)
-        options_report.write_replay(run.work / "replay.html", policy, config.task, episode)
-        run.finish(metrics, lambda: options_report.report(metrics, policy),
-                   replays=options_report.REPLAYS)
+        learning_curves_figure(run.work / "learning_curves.png", metrics)
+        write_options_replay(run.work / "replay.html", policy, config.task, episode)
+        run.finish(metrics, lambda: reports.options_report(metrics, policy), replays=REPLAYS)
     return metrics
 
 

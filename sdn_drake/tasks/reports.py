@@ -11,6 +11,7 @@ import numpy as np
 from sdn_drake.laws import PARAMETER_NAMES
 from sdn_drake.linear_laws import LinearLawFamily
 from sdn_drake.pendulum import GYM_PENDULUM
+from sdn_drake.viz.figures import FIXED_NAMES, ROLE_NAMES, option_names
 
 PAPER_TABLE_1 = {"teacher": (-0.812, 0.514), "sdn": (-0.857, 0.621), "fc": (-0.850, 0.538)}
 PAPER_TABLE_2 = {"sdn": 0.8, "cnn": 1.47, "mdn": 3.95}
@@ -23,11 +24,14 @@ def stage_times(timings: dict) -> str:
                      for name, seconds in timings.items())
 
 
-def markdown_table(header: list[str], rows: list[list]) -> str:
+def markdown_table(header: list, rows: list[list]) -> str:
     """A Markdown table: one header row, then ``rows`` (cells as text; ``|`` in a cell is
-    escaped)."""
+    escaped; a None cell is left blank, as a row that continues the one above)."""
+    def cell(value):
+        return " " if value is None else " " + str(value).replace("|", "\\|") + " "
+
     def line(cells):
-        return "| " + " | ".join(str(c).replace("|", "\\|") for c in cells) + " |"
+        return "|" + "|".join(cell(c) for c in cells) + "|"
     return "\n".join([line(header), "|" + "---|" * len(header)] + [line(r) for r in rows])
 
 
@@ -132,8 +136,7 @@ def _mixture_of_experts_fields(m: dict, config) -> dict:
             "log-linear gate)" if moe.quadratic_gate else
             "the standardised features (a linear log-linear gate)",
             "gate_l2": f"{moe.gate_l2:g}", "moe_restarts": len(m["moe_seeds"]),
-            "versus_table": markdown_table(["", "SDN", "mixture of experts (EM)"], versus)
-            .replace("|  |", "| |", 1),
+            "versus_table": markdown_table([None, "SDN", "mixture of experts (EM)"], versus),
             "moe_table": markdown_table(["seed", "mode agreement", "gain error", "training NLL",
                                          "EM iterations", "converged", "seconds", "chosen"],
                                         rows),
@@ -402,52 +405,55 @@ def suitcase_report(result, config) -> str:
 
 def stability_report(result: dict) -> str:
     """stability.md from the dict of stability.json."""
-    lines = ["# Per-mode stability of the learned laws (Drake)", "",
-             f"Checkpoint: `{result['checkpoint']}`. Each mode's PD law is held fixed in closed "
-             "loop with the pendulum (Drake primitives: AffineSystem, Saturation, PendulumPlant); "
-             "equilibria are found by Drake's MathematicalProgram on the AutoDiff diagram and "
-             "linearised with `Linearize`.", "",
-             "| mode | kp | kd | energy | equilibrium | θ* (rad, 0 = hanging) | eigenvalues | "
-             "verdict |", "|---|---|---|---|---|---|---|---|"]
+    rows = []
     for m in result["modes"]:
         p = m["parameters"]
         for i, eq in enumerate(m["equilibria"] or [None]):
-            head = (f"| {m['mode']} | {p['kp']:.3f} | {p['kd']:.3f} | {m['energy']['effect']} "
-                    if i == 0 else "| | | | ")
+            head = ([m["mode"], f"{p['kp']:.3f}", f"{p['kd']:.3f}", m["energy"]["effect"]]
+                    if i == 0 else [None] * 4)
             if eq is None:
-                lines.append(head + "| none found | | | |")
+                rows.append(head + ["none found", None, None, None])
                 continue
-            eig = ", ".join(f"{re:.3f}{im:+.3f}i" for re, im in eq["eigenvalues"])
             sat = " (torque saturated there)" if eq["saturated"] else ""
-            lines.append(head + f"| {eq['name']}{sat} | {eq['state'][0]:.4f} | {eig} | "
-                         f"{eq['verdict']} |")
-    lines += ["", "## Region-of-attraction certificates", ""] + _certificate_lines(result)
-    sc = result["sequential_composition"]
-    lines += ["", "## Sequential composition", ""]
-    if sc is None:
-        lines.append("No mode has a certified upright equilibrium, so there is no balance funnel "
-                     "to compose with.")
-    else:
-        lines += [f"- Balance mode (found without labels: the mode with a certified stable upright "
-                  f"equilibrium): {sc['balance_mode']}.",
-                  f"- Grid states where the SDN picks balance that lie inside its certificate: "
-                  f"{_pct(sc['grid_balance_inside'])}; certified states where the "
-                  f"SDN picks balance: {_pct(sc['grid_inside_picked_balance'])}.",
-                  f"- Swing-ups ({sc['swing_up_episodes']} SDN closed loops): "
-                  f"{sc['switches_into_balance']} switches into balance, "
-                  f"{_pct(sc['switches_inside'])} of them inside the certificate, "
-                  f"{_pct(sc['switches_reaching'])} reaching it before leaving balance; "
-                  f"{_pct(sc['episodes_balanced'])} of episodes end balanced."]
-    lines += whole_controller_lines(result.get("whole_controller"))
+            rows.append(head + [eq["name"] + sat, f"{eq['state'][0]:.4f}",
+                                _eigenvalues(eq["eigenvalues"]), eq["verdict"]])
     lq = result["lqr_comparison"]
-    lines += ["", "## Balance gains beside Drake's LQR", "", f"{lq['note']}.", "",
-              "| law | gains [kp, kd] | closed-loop eigenvalues at upright |", "|---|---|---|"]
-    for name in ("lqr", "teacher", "learned"):
-        if name in lq:
-            eig = ", ".join(f"{re:.3f}{im:+.3f}i" for re, im in lq[name]["eigenvalues"])
-            gains = ", ".join(f"{g:.3f}" for g in lq[name]["gains"])
-            lines.append(f"| {name} | [{gains}] | {eig} |")
-    return "\n".join(lines) + "\n"
+    lqr = [[name, "[" + ", ".join(f"{g:.3f}" for g in lq[name]["gains"]) + "]",
+            _eigenvalues(lq[name]["eigenvalues"])]
+           for name in ("lqr", "teacher", "learned") if name in lq]
+    return template("stability.md").substitute(
+        checkpoint=result["checkpoint"],
+        modes_table=markdown_table(["mode", "kp", "kd", "energy", "equilibrium",
+                                    "θ* (rad, 0 = hanging)", "eigenvalues", "verdict"], rows),
+        certificates="\n".join(_certificate_lines(result)),
+        composition=_composition_text(result["sequential_composition"]),
+        whole_controller="\n".join(whole_controller_lines(result.get("whole_controller"))),
+        lqr_note=lq["note"],
+        lqr_table=markdown_table(["law", "gains [kp, kd]",
+                                  "closed-loop eigenvalues at upright"], lqr))
+
+
+def _eigenvalues(pairs) -> str:
+    """Eigenvalues given as (real, imaginary) pairs, as "-1.000+2.000i, ..."."""
+    return ", ".join(f"{re:.3f}{im:+.3f}i" for re, im in pairs)
+
+
+def _composition_text(sc: dict | None) -> str:
+    """stability.md's sequential composition of the swing-up with the balance funnel."""
+    if sc is None:
+        return ("No mode has a certified upright equilibrium, so there is no balance funnel "
+                "to compose with.")
+    return "\n".join([
+        f"- Balance mode (found without labels: the mode with a certified stable upright "
+        f"equilibrium): {sc['balance_mode']}.",
+        f"- Grid states where the SDN picks balance that lie inside its certificate: "
+        f"{_pct(sc['grid_balance_inside'])}; certified states where the "
+        f"SDN picks balance: {_pct(sc['grid_inside_picked_balance'])}.",
+        f"- Swing-ups ({sc['swing_up_episodes']} SDN closed loops): "
+        f"{sc['switches_into_balance']} switches into balance, "
+        f"{_pct(sc['switches_inside'])} of them inside the certificate, "
+        f"{_pct(sc['switches_reaching'])} reaching it before leaving balance; "
+        f"{_pct(sc['episodes_balanced'])} of episodes end balanced."])
 
 
 def _certificate_lines(result: dict) -> list[str]:
@@ -505,39 +511,34 @@ def _pct(x):
 
 def sweep_report(rows: list[dict], effects: list[dict]) -> str:
     """sweep.md from the sweep's summary rows and its per-axis effects."""
-    lines = ["# Ablation: initialisation × batch size × temperature annealing × cross-entropy "
-             "regulariser", "",
-             "`goals`: the label-free implied-goal start of the pipelines; `random`: goals at "
-             "random demonstrated positions. RMSE is over the held-out half of the frames.", "",
-             "| setting | runs | median RMSE (deg) | mean RMSE (deg) | runs recovering all goals "
-             "| s per run |", "|---|---|---|---|---|---|"]
-    for r in rows:
-        lines.append(f"| {r['setting']} | {r['runs']} | {r['rmse_deg_median']:.3f} | "
-                     f"{r['rmse_deg_mean']:.3f} | {r['all_goals_recovered']} | "
-                     f"{r['seconds_mean']:.0f} |")
+    settings = [[r["setting"], r["runs"], f"{r['rmse_deg_median']:.3f}",
+                 f"{r['rmse_deg_mean']:.3f}", r["all_goals_recovered"],
+                 f"{r['seconds_mean']:.0f}"] for r in rows]
+    effects_text = ""
     if effects:
-        lines += ["", "## Do annealing and the regulariser matter?", "",
-                  "Per initialisation, runs with and without each, pooled over the other axes; "
-                  "p is a two-sided Mann–Whitney U test of the run RMSEs.", "",
-                  "| init | axis | median RMSE with / without (deg) | all goals with / without "
-                  "| runs with / without | p |", "|---|---|---|---|---|---|"]
-        for e in effects:
-            p = "–" if e["mann_whitney_p"] is None else f"{e['mann_whitney_p']:.3g}"
-            lines.append(f"| {e['init']} | {e['axis']} | {e['median_rmse_deg_with']:.3f} / "
-                         f"{e['median_rmse_deg_without']:.3f} | "
-                         f"{e['all_goals_share_with']:.0%} / {e['all_goals_share_without']:.0%} | "
-                         f"{e['runs_with']} / {e['runs_without']} | {p} |")
-    return "\n".join(lines) + "\n"
+        table = [[e["init"], e["axis"], f"{e['median_rmse_deg_with']:.3f} / "
+                  f"{e['median_rmse_deg_without']:.3f}",
+                  f"{e['all_goals_share_with']:.0%} / {e['all_goals_share_without']:.0%}",
+                  f"{e['runs_with']} / {e['runs_without']}",
+                  "–" if e["mann_whitney_p"] is None else f"{e['mann_whitney_p']:.3g}"]
+                 for e in effects]
+        effects_text = (
+            "\n\n## Do annealing and the regulariser matter?\n\nPer initialisation, runs with "
+            "and without each, pooled over the other axes; p is a two-sided Mann–Whitney U test "
+            "of the run RMSEs.\n\n" + markdown_table(
+                ["init", "axis", "median RMSE with / without (deg)", "all goals with / without",
+                 "runs with / without", "p"], table))
+    return template("sweep.md").substitute(
+        settings_table=markdown_table(["setting", "runs", "median RMSE (deg)", "mean RMSE (deg)",
+                                       "runs recovering all goals", "s per run"], settings),
+        effects=effects_text)
 
 
-def plant_stability_table(stability: dict, num_joints: int) -> list[str]:
-    """The per-mode analysis on a plant (``analyse_plant_modes``, ``stability.json``) as
-    Markdown table lines: equilibrium, offset from the law's reference, eigenvalues, verdict,
+def plant_stability_table(stability: dict, num_joints: int) -> str:
+    """The per-mode analysis on a plant (``analyse_plant_modes``, ``stability.json``) as a
+    Markdown table: equilibrium, offset from the law's reference, eigenvalues, verdict,
     whether the switch keeps the mode there, and the certified region of attraction."""
-    def numbers(values, digits=4):
-        return ", ".join(f"{v:.{digits}g}" for v in values)
-    lines = ["| mode | equilibrium q | offset from reference | max Re(eig) (1/s) | verdict "
-             "| mode active there | region of attraction |", "|---|---|---|---|---|---|---|"]
+    rows = []
     for m in stability["modes"]:
         eq = m["equilibrium"]
         offset = m.get("offset_from_reference")
@@ -551,21 +552,21 @@ def plant_stability_table(stability: dict, num_joints: int) -> list[str]:
                       f" half-widths {numbers(roa['half_widths'], 3)}; "
                       f"{roa['boundary_converged']}/{roa['boundary_checks']} boundary states "
                       f"converge")
-        lines.append(
-            f"| {m['mode']} | {'–' if eq is None else numbers(eq[:num_joints])} | "
-            f"{'–' if offset is None else numbers(offset, 3)} | "
-            f"{'–' if eq is None else format(m['max_real_eigenvalue'], '.3g')} | "
-            f"{m['verdict']} | {m.get('mode_active_at_equilibrium', '–')} | {region} |")
-    return lines
+        rows.append([m["mode"], "–" if eq is None else numbers(eq[:num_joints]),
+                     "–" if offset is None else numbers(offset, 3),
+                     "–" if eq is None else format(m["max_real_eigenvalue"], ".3g"),
+                     m["verdict"], m.get("mode_active_at_equilibrium", "–"), region])
+    return markdown_table(["mode", "equilibrium q", "offset from reference",
+                           "max Re(eig) (1/s)", "verdict", "mode active there",
+                           "region of attraction"], rows)
 
 
 def plant_stability_report(stability: dict, num_joints: int) -> str:
     """``stability.md`` of ``sdn-drake analyse --plant``: every mode on the plant."""
-    lines = [f"# Modes of {stability.get('checkpoint', 'the SDN')} on {stability['plant']}", "",
-             f"{stability['joints']} joints, {stability['actuators']} actuators "
-             f"({stability['actuation']}).", "", *plant_stability_table(stability, num_joints),
-             "", stability["notes"], ""]
-    return "\n".join(lines)
+    return (f"# Modes of {stability.get('checkpoint', 'the SDN')} on {stability['plant']}\n\n"
+            f"{stability['joints']} joints, {stability['actuators']} actuators "
+            f"({stability['actuation']}).\n\n{plant_stability_table(stability, num_joints)}"
+            f"\n\n{stability['notes']}\n")
 
 
 def numbers(values, digits: int = 4) -> str:
@@ -573,84 +574,137 @@ def numbers(values, digits: int = 4) -> str:
     return ", ".join(f"{v:.{digits}g}" for v in np.ravel(values))
 
 
-def _identify_law_table(result, family) -> list[str]:
-    """identify's law table: one row per mode, the columns in the family's units."""
+def _identify_law_table(result, family) -> str:
+    """identify's law table: one row per mode, the columns in the family's units, after a
+    line that says what the law is."""
     u = result.units
     if isinstance(family, LinearLawFamily):
         terms = family.terms[:-1]
-        lines = [f"u = sum of weight x feature over the terms (PFL terms through the plant's "
-                 f"collocated partial feedback linearisation), clipped; u in {u['u']}, one "
-                 f"weight per actuator (joints {list(family.actuated_joints)}). Fixed: "
-                 f"{', '.join(family.fixed) or 'none'}.", "",
-                 "| mode | share | " + " | ".join(f"{t} ({u['terms'][t]})" for t in terms)
-                 + f" | noise ({u['noise']}) |", "|---|---|" + "---|" * (len(terms) + 1)]
-        for law in result.laws:
-            lines.append(f"| {law.mode} | {law.share:.3f} | "
-                         + " | ".join(numbers(law.weights[t]) for t in terms)
-                         + f" | {numbers(law.noise)} |")
-        return lines
-    lines = [f"Per joint; u = kp (q - reference) + kd v (+ ki integral), u in {u['u']}.", "",
-             f"| mode | share | kp ({u['kp']}) | kd ({u['kd']}) | reference ({u['reference']}) "
-             f"| noise ({u['noise']}) |", "|---|---|---|---|---|---|"]
-    for law in result.laws:
-        lines.append(f"| {law.mode} | {law.share:.3f} | {numbers(law.kp)} | {numbers(law.kd)} "
-                     f"| {numbers(law.reference)} | {numbers(law.noise)} |")
-    return lines
+        law = (f"u = sum of weight x feature over the terms (PFL terms through the plant's "
+               f"collocated partial feedback linearisation), clipped; u in {u['u']}, one "
+               f"weight per actuator (joints {list(family.actuated_joints)}). Fixed: "
+               f"{', '.join(family.fixed) or 'none'}.")
+        header = ["mode", "share", *(f"{t} ({u['terms'][t]})" for t in terms),
+                  f"noise ({u['noise']})"]
+        rows = [[r.mode, f"{r.share:.3f}", *(numbers(r.weights[t]) for t in terms),
+                 numbers(r.noise)] for r in result.laws]
+    else:
+        law = f"Per joint; u = kp (q - reference) + kd v (+ ki integral), u in {u['u']}."
+        header = ["mode", "share", f"kp ({u['kp']})", f"kd ({u['kd']})",
+                  f"reference ({u['reference']})", f"noise ({u['noise']})"]
+        rows = [[r.mode, f"{r.share:.3f}", numbers(r.kp), numbers(r.kd), numbers(r.reference),
+                 numbers(r.noise)] for r in result.laws]
+    return law + "\n\n" + markdown_table(header, rows)
+
+
+def _identify_selection_text(result) -> str:
+    """identify's K search section (``--modes auto``), or "" when K was given."""
+    s = result.selection
+    if s is None:
+        return ""
+    dropped = (f"The final fits at K = {s['chosen']} left {s['chosen'] - result.num_modes} "
+               f"mode(s) unused (under min_usage of the samples); the laws above are the "
+               f"{result.num_modes} used.\n\n" if result.num_modes != s["chosen"] else "")
+    curve = [[c["num_modes"], f"{c['heldout_nll']:.4f}", f"{c['train_nll']:.4f}",
+              f"{c['bic_per_sample']:.4f}", c["used_modes"]] for c in s["curve"]]
+    return (f"\n\n## Choosing K: K = {s['chosen']} (criterion: {s['criterion']}, tolerance "
+            f"{s['tolerance']} nats/sample)\n\n{dropped}{s['heldout_samples']} samples "
+            f"({len(s['heldout_episodes'])} whole episodes, or pieces of one, in {s['splits']} "
+            "disjoint held-out set(s)) held out; each K scored by the best restart of each set "
+            "by training NLL, pooled over the sets.\n\n"
+            + markdown_table(["K", "held-out NLL", "training NLL", "BIC / N", "modes used"],
+                             curve))
 
 
 def identify_report(result, family, figure_names) -> str:
     """report.md: the law table (units), the start, doubts, mode usage, the K curve, restarts,
     stability."""
     linear = isinstance(family, LinearLawFamily)
-    kind = "linear-in-parameters" if linear else "PID"
-    learned = ", ".join(family.learned)
-    fixed = (", ".join(family.fixed) or "none") if linear else \
-        ", ".join(n for n in PARAMETER_NAMES if n not in family.learned)
-    actuators = (f"{family.num_actions} actuator(s) on joints {list(family.actuated_joints)}, "
-                 if linear else "")
-    lines = [f"# Identified hybrid {kind} controller", "",
-             f"Made by `sdn-drake identify` from {result.demonstrations['samples']} samples in "
-             f"{result.demonstrations['episodes']} episodes ({family.num_joints} joints, "
-             f"{actuators}{family.actuation} law, control period {family.dt} s). Learned per "
-             f"mode: {learned}; fixed: {fixed}.", "",
-             f"Start of the laws: **{result.start['strategy']}** "
-             f"({result.start['description']}).", ""]
-    lines += [f"Note: {note}." for note in result.notes] + ([""] if result.notes else [])
-    lines += ["## Doubts", ""]
-    lines += ([f"- **{d.kind}**: {d.message}" for d in result.doubts] if result.doubts else
-              ["None found (noise of each mode against the others', parameters the data "
-               "cannot determine, restarts that disagree, K at the search's cap, modes on "
-               "few samples)."])
-    lines += ["", f"## Laws ({result.num_modes} modes)", ""] + _identify_law_table(result, family)
-    if result.selection is not None:
-        s = result.selection
-        dropped = ([f"The final fits at K = {s['chosen']} left "
-                    f"{s['chosen'] - result.num_modes} mode(s) unused (under "
-                    f"min_usage of the samples); the laws above are the {result.num_modes} "
-                    "used.", ""] if result.num_modes != s["chosen"] else [])
-        lines += ["", f"## Choosing K: K = {s['chosen']} (criterion: {s['criterion']}, "
-                  f"tolerance {s['tolerance']} nats/sample)", "", *dropped,
-                  f"{s['heldout_samples']} samples ({len(s['heldout_episodes'])} whole "
-                  f"episodes, or pieces of one, in {s['splits']} disjoint held-out set(s)) "
-                  "held out; each K scored by the best restart of each set by training NLL, "
-                  "pooled over the sets.", "",
-                  "| K | held-out NLL | training NLL | BIC / N | modes used |",
-                  "|---|---|---|---|---|"]
-        for c in s["curve"]:
-            lines.append(f"| {c['num_modes']} | {c['heldout_nll']:.4f} | {c['train_nll']:.4f} "
-                         f"| {c['bic_per_sample']:.4f} | {c['used_modes']} |")
-    lines += ["", "## Restarts (chosen by marginal NLL, no labels)", "",
-              "| seed | NLL (nats/sample) | modes kept | start | agreement with demonstrator "
-              "| chosen |", "|---|---|---|---|---|---|"]
-    for r in result.restarts:
-        agreement = "–" if r.mode_agreement is None else f"{r.mode_agreement:.4f}"
-        lines.append(f"| {r.seed} | {r.nll:.4f} | {r.modes_kept} | {r.start} | {agreement} | "
-                     f"{'yes' if r.chosen else ''} |")
-    if result.stability is not None:
-        lines += ["", "## Each mode held fixed on the plant (`stability.json`)", ""]
-        lines += plant_stability_table(result.stability, family.num_joints)
-    lines += ["", "## Figures", ""] + [f"![{n}]({n})" for n in figure_names]
+    restarts = [[r.seed, f"{r.nll:.4f}", r.modes_kept, r.start,
+                 "–" if r.mode_agreement is None else f"{r.mode_agreement:.4f}",
+                 _yes(r.chosen)] for r in result.restarts]
     p = result.provenance
-    lines += ["", "---", "", f"Made by sdn-drake {p['sdn_drake']} (commit {p['commit']}) with "
-              f"drake {p['drake']}, torch {p['torch']}; the config is in `metrics.json`.", ""]
-    return "\n".join(lines)
+    return template("identify.md").substitute(
+        kind="linear-in-parameters" if linear else "PID",
+        samples=result.demonstrations["samples"], episodes=result.demonstrations["episodes"],
+        num_joints=family.num_joints, actuation=family.actuation, dt=family.dt,
+        actuators=(f"{family.num_actions} actuator(s) on joints "
+                   f"{list(family.actuated_joints)}, " if linear else ""),
+        learned=", ".join(family.learned),
+        fixed=(", ".join(family.fixed) or "none") if linear else
+        ", ".join(n for n in PARAMETER_NAMES if n not in family.learned),
+        strategy=result.start["strategy"], description=result.start["description"],
+        notes="".join(f"Note: {note}.\n" for note in result.notes) + ("\n" if result.notes
+                                                                     else ""),
+        doubts="\n".join(f"- **{d.kind}**: {d.message}" for d in result.doubts) if
+        result.doubts else "None found (noise of each mode against the others', parameters "
+        "the data cannot determine, restarts that disagree, K at the search's cap, modes on "
+        "few samples).",
+        num_modes=result.num_modes, law_table=_identify_law_table(result, family),
+        selection=_identify_selection_text(result),
+        restarts_table=markdown_table(["seed", "NLL (nats/sample)", "modes kept", "start",
+                                       "agreement with demonstrator", "chosen"], restarts),
+        stability="" if result.stability is None else
+        "\n\n## Each mode held fixed on the plant (`stability.json`)\n\n"
+        + plant_stability_table(result.stability, family.num_joints),
+        figures="".join(f"\n![{n}]({n})" for n in figure_names), version=p["sdn_drake"],
+        commit=p["commit"], drake=p["drake"], torch=p["torch"])
+
+
+def _options_reach_text(reach: dict) -> str:
+    if reach["steps"] is None:
+        return "never, within its budget"
+    return f"after {reach['steps']} environment steps ({reach['periods']} control periods)"
+
+
+def _options_task_text(metrics: dict) -> str:
+    task = metrics["config"]["task"]
+    if metrics["task"] == "pendulum":
+        return (f"swing up and hold upright with a {task['torque_limit']} N·m motor (the "
+                f"demonstrations had 2 N·m); reward (1 + cos θ_up) / 2 per 0.05 s control "
+                f"period, {task['episode_steps']} periods per episode (return at most "
+                f"{task['episode_steps']}).")
+    return (f"visit the components in the order {task['order']} (the demonstrations toured "
+            f"0, 1, 2, 3, 4); reward +1 per component reached in that order (tool within "
+            f"{task['reach_tolerance']} m of its hover point), episodes of "
+            f"{task['episode_seconds']} s (return at most {len(task['order'])}).")
+
+
+def options_report(metrics: dict, policy) -> str:
+    """report.md of an options run (``sdn-drake options``), from its metrics and checkpoint."""
+    from sdn_drake.gym.learners import TARGET_FRACTION   # the rl extra's
+    comparison, config = metrics["comparison"], metrics["config"]
+    rows = []
+    for role, results in metrics["learners"].items():
+        finals = [r["curve"][-1]["return"] for r in results]
+        learner = config[role]
+        rows.append([f"{ROLE_NAMES[role]}, {results[0]['algorithm'].upper()}",
+                     f"{np.mean(finals):.2f} ± {np.std(finals):.2f} (seeds)",
+                     f"{max(p['return'] for p in comparison['mean_curves'][role]):.2f}",
+                     f"{learner['steps']} steps"
+                     + (f", hold {learner['hold']}" if role == "scheduler" else "")])
+    for name, scores in metrics["fixed"].items():
+        rows.append([FIXED_NAMES[name], f"{scores['mean']:.2f} ± {scores['std']:.2f}",
+                     "–", "none"])
+    methods = markdown_table(["method", "return after training", "best seed-mean curve point",
+                              "budget"], rows)
+    verdicts = markdown_table(["counted in", "verdict"],
+                              [[unit, text] for unit, text in comparison["verdict"].items()])
+    names = option_names(policy)
+    options_text = "; ".join(names) + "."
+    if "planner" in metrics["fixed"]:
+        options_text += (" Component → mode (nearest learned goal): "
+                         + ", ".join(f"{c} → {m}" for c, m in
+                                     enumerate(metrics["fixed"]["planner"]["goal_modes"])) + ".")
+    return template("options.md").substitute(
+        task=metrics["task"], checkpoint=metrics["checkpoint"], num_modes=policy.num_modes,
+        task_text=_options_task_text(metrics), episodes=config["evaluation_episodes"],
+        check_env=", ".join(metrics["check_env"]), methods_table=methods,
+        options_text=options_text, best=f"{comparison['best_return']:.2f}",
+        level=f"{comparison['level']:.2f}", fraction=f"{TARGET_FRACTION:.0%}",
+        scheduler_reach=_options_reach_text(comparison["reach"]["scheduler"]),
+        raw_reach=_options_reach_text(comparison["reach"]["raw"]),
+        raw_best=f"{comparison['raw_best']:.2f}", verdict_table=verdicts,
+        first_seed=config["seed"], replay_episode=metrics["replay"]["episode"],
+        replay_return=f"{metrics['replay']['return']:.2f}",
+        footer=footer(metrics))

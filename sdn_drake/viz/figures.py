@@ -467,3 +467,59 @@ def mode_usage_bar_figure(path, shares):
     ax.set_xlabel("identified mode")
     ax.set_ylabel("share of demonstrations")
     _save(fig, path)
+
+
+# ----------------------------------------------------------------------------- options
+ROLE_NAMES = {"scheduler": "options scheduler", "raw": "raw-action learner"}
+ROLE_COLOURS = {"scheduler": "#1b9e77", "raw": "#d95f02"}
+FIXED_NAMES = {"zero_shot": "the checkpoint's own switch (zero-shot)",
+               "planner": "planner (goal modes in the requested order)"}
+FIXED_COLOURS = {"zero_shot": "#7570b3", "planner": "#444444"}
+
+
+def option_names(policy) -> list[str]:
+    """One name per mode: its learned law's parameters (gains, or the goal's first joints)."""
+    names = []
+    for k in range(policy.num_modes):
+        p = policy.parameters(k)
+        if "reference" in policy.family.learned and policy.num_joints > 2:
+            names.append(f"mode {k}: goal [" + ", ".join(f"{x:.2f}" for x in p["reference"][:3])
+                         + ", ...]")
+        else:
+            names.append(f"mode {k}: kp {p['kp'][0]:.2f}, kd {p['kd'][0]:.2f}")
+    return names
+
+
+def learning_curves_figure(path: Path, metrics: dict):
+    """``path`` (learning_curves.png of ``sdn-drake options``, from its metrics.json): mean evaluation return against environment steps and against
+    control periods, every seed thin, the seeds' mean thick; the fixed methods and the target
+    level as horizontal lines."""
+    from sdn_drake.gym.learners import TARGET_FRACTION   # the rl extra's
+    fig = Figure(figsize=(11, 4.2), layout="constrained")
+    comparison = metrics["comparison"]
+    for ax, unit, label in zip(fig.subplots(1, 2), ("steps", "periods"),
+                               ("environment steps (decisions)", "control periods (0.05 s)")):
+        for role, results in metrics["learners"].items():
+            colour = ROLE_COLOURS[role]
+            for r in results:
+                ax.plot([p[unit] for p in r["curve"]], [p["return"] for p in r["curve"]],
+                        color=colour, alpha=0.35, lw=1)
+            mean = comparison["mean_curves"][role]
+            algorithm = results[0]["algorithm"].upper()
+            ax.plot([p[unit] for p in mean], [p["return"] for p in mean], color=colour, lw=2.2,
+                    label=f"{ROLE_NAMES[role]} ({algorithm}, {len(results)} seed"
+                    + ("s)" if len(results) > 1 else ")"))
+        for name, scores in metrics["fixed"].items():
+            ax.axhline(scores["mean"], color=FIXED_COLOURS[name], ls="--", lw=1.2,
+                       label=FIXED_NAMES[name])
+        ax.axhline(comparison["level"], color="black", ls=":", lw=1,
+                   label=f"target: {TARGET_FRACTION:.0%} of the best "
+                   f"({comparison['level']:.1f})")
+        ax.set_xscale("log")
+        ax.set_xlabel(label + " (log)")
+        ax.set_ylabel("mean evaluation return")
+        ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    fig.suptitle(f"{metrics['task']}: return on the {len(metrics['fixed']['zero_shot']['returns'])}"
+                 " evaluation episodes while learning")
+    _save(fig, path)

@@ -27,6 +27,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+from matplotlib import colormaps
 from matplotlib.colors import to_hex, to_rgb
 from pydrake.geometry import (Box, Cylinder, Meshcat, MeshcatParams, MeshcatVisualizer,
                               MeshcatVisualizerParams, Rgba, Role, Sphere)
@@ -38,6 +39,7 @@ from sdn_drake.diagrams.inspection import (DEFAULT_INSPECTION, JOINT_NAMES, Insp
 from sdn_drake.diagrams.pendulum import Rollout
 from sdn_drake.pendulum import GYM_PENDULUM
 from sdn_drake.viz._checks import check_mode_legend, check_modes, check_path, check_times
+from sdn_drake.viz.figures import option_names
 
 PENDULUM_SPACING = 2.6      # m between neighbouring pendulums' pivots (rod 1 m: no overlap)
 ROD_RADIUS = 0.035          # m
@@ -491,3 +493,21 @@ def write_plant_replay(path, model, episodes: Sequence[Rollout], labels: Sequenc
                f'&mdash; {order} (in that order, {np.linalg.norm(spacing):g} m apart); '
                f'sphere = active mode: {legend}</div>\n')
     return _write_html(path, _inject_overlay(page, overlay))
+
+
+def write_options_replay(path, policy, task, episode: dict):
+    """``path`` (replay.html of ``sdn-drake options``): the learned scheduler's recorded
+    evaluation episode, the active option shown (the pendulum's rod coloured by it; the arm's
+    marker at its goal)."""
+    options = episode["options"]
+    title = f"options scheduler, one evaluation episode (return {episode['return']:.1f})"
+    if task.name == "pendulum":
+        colours = [colormaps["tab10"](k)[:3] for k in range(policy.num_modes)]
+        rollout = Rollout(episode["times"], episode["states"], episode["actuation"][:, 0],
+                          options)
+        write_pendulum_replay(path, [rollout], ["options scheduler"], option_names(policy),
+                              colours, torque_limit=task.torque_limit, title=title)
+    else:
+        goals = np.array([policy.parameters(k)["reference"] for k in range(policy.num_modes)])
+        write_arm_replay(path, episode["times"], episode["states"][:, :8], goals, options,
+                         title=title + "; marker: the active option's goal")
