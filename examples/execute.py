@@ -4,6 +4,7 @@ Each notebook runs top to bottom in a scratch folder, with the small settings it
 a notebook whose run fails is left as it was.
 """
 
+import os
 import sys
 import tempfile
 from pathlib import Path
@@ -15,11 +16,13 @@ EXAMPLES = Path(__file__).resolve().parent
 
 
 def execute(path: Path, workdir: Path, timeout: int | None = 900) -> nbformat.NotebookNode:
-    """Runs the notebook at ``path`` with ``workdir`` as its current folder; returns it.
-    ``timeout``: seconds a cell may run (None: no limit)."""
+    """Runs the notebook at ``path`` with ``workdir`` as its current folder and as its
+    temporary folder (``TMPDIR``: what a tutorial writes with ``tempfile`` goes when
+    ``workdir`` goes); returns it. ``timeout``: seconds a cell may run (None: no limit)."""
     notebook = nbformat.read(path, as_version=4)
     NotebookClient(notebook, timeout=timeout, kernel_name="python3",
-                   resources={"metadata": {"path": str(workdir)}}).execute()
+                   resources={"metadata": {"path": str(workdir)}}).execute(
+        env=dict(os.environ, TMPDIR=str(workdir)))
     return notebook
 
 

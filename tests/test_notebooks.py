@@ -8,6 +8,7 @@ library's notice on a loaded machine does not)."""
 
 import re
 import sys
+import tempfile
 from pathlib import Path
 
 import nbformat
@@ -54,7 +55,11 @@ def test_the_number_check_finds_a_number_no_cell_backs():
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(p.name for p in EXAMPLES.glob("*.ipynb")))
 def test_notebook_runs_and_draws(name, tmp_path):
+    system_temporary = set(Path(tempfile.gettempdir()).iterdir())
     notebook = execute(EXAMPLES / name, tmp_path, timeout=None)
+    left = {p for p in set(Path(tempfile.gettempdir()).iterdir()) - system_temporary
+            if "tutorial" in p.name or p.name.startswith("SB3-")}
+    assert not left, f"{name} left {sorted(map(str, left))} in the system's temporary folder"
     for index, cell in enumerate(notebook.cells):
         if cell.cell_type != "code":
             continue

@@ -4,6 +4,7 @@ its report, and refuses what it cannot use."""
 
 import json
 import math
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -153,11 +154,14 @@ def test_the_reward_is_the_task_score_summed_over_the_held_periods():
 
 
 @pytest.mark.slow
-def test_a_seeded_learner_repeats():
+def test_a_seeded_learner_repeats_and_leaves_no_folder_behind(tmp_path, monkeypatch):
     def make(action, hold):
         return pendulum_env(PendulumSwingUpTask(episode_steps=20), action, PENDULUM_SDN, hold)
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))   # where SB3's logger would write
     config = LearnerConfig("dqn", steps=240, evaluate_every=120, hold=2)
     first, second = (train(make, config, seed=4, episodes=2) for _ in range(2))
+    # (torch may put its own compile cache, torchinductor_<user>, there: not ours to judge.)
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith("SB3-")] == []
     assert [p["return"] for p in first["curve"]] == [p["return"] for p in second["curve"]]
     assert [p["steps"] for p in first["curve"]] == [120, 240]
     assert [p["periods"] for p in first["curve"]] == [240, 480]

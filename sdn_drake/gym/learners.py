@@ -146,9 +146,14 @@ def record_episode(env, act, episode: int = 0) -> dict:
 
 
 def _model(config: LearnerConfig, env, seed: int):
+    """The stable-baselines3 learner, with a logger that writes nowhere: SB3's default makes
+    an empty ``SB3-<time>`` folder in the system's temporary folder at every ``learn``."""
     import stable_baselines3 as sb3
+    from stable_baselines3.common.logger import Logger
     algorithm = {"dqn": sb3.DQN, "ppo": sb3.PPO, "sac": sb3.SAC}[config.algorithm]
-    return algorithm("MlpPolicy", env, seed=seed, verbose=0, device="cpu", **config.settings())
+    model = algorithm("MlpPolicy", env, seed=seed, verbose=0, device="cpu", **config.settings())
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
 
 
 def train(make_env, config: LearnerConfig, seed: int, episodes: int,
