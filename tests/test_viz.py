@@ -1,6 +1,7 @@
 """The viz layer: Meshcat replays, GIFs and the HTML report (fast; the browser test opens them)."""
 
 import base64
+import logging
 import math
 import os
 import re
@@ -51,10 +52,14 @@ def animation_tracks(page: str) -> str:
     return " ".join(base64.b64decode(b).decode("latin-1") for b in blobs)
 
 
-def test_pendulum_replay_is_standalone_and_releases_meshcat(tmp_path, episodes):
+def test_pendulum_replay_is_standalone_and_releases_meshcat(tmp_path, episodes, caplog):
     before = listening_ports()
-    path = write_pendulum_replay(tmp_path / "replay.html", episodes, ["teacher", "upright"],
-                                 MODE_NAMES, COLOURS, title="two starts")
+    with caplog.at_level(logging.INFO, logger="drake"):
+        path = write_pendulum_replay(tmp_path / "replay.html", episodes, ["teacher", "upright"],
+                                     MODE_NAMES, COLOURS, title="two starts")
+        # The server that is gone when the page is written does not say where it listens.
+        assert not [r for r in caplog.records if "listening" in r.getMessage()]
+        assert logging.getLogger("drake").level == logging.INFO     # restored
     assert listening_ports() == before          # the Meshcat server is gone
     page = path.read_text()
     assert 1e6 < len(page) < 5e6                # the viewer is inlined (about 2.2 MB)

@@ -27,11 +27,11 @@ from sdn_drake.analysis.certificates import (TAYLOR_DEGREE, TRUSTED_ANGLE, certi
 from sdn_drake.analysis.composition import energy_effect, sequential_composition
 from sdn_drake.analysis.hybrid_certificate import PendulumAnalysisConfig, certify_hybrid_pendulum
 from sdn_drake.analysis.swing_up_certificate import SwitchingLaws
-from sdn_drake.analysis.stability import (classify, find_equilibrium, linearize_closed_loop,
-                                          quiet_solver_logs)
+from sdn_drake.analysis.stability import classify, find_equilibrium, linearize_closed_loop
 from sdn_drake.checkpoint import CheckpointError
 from sdn_drake.diagrams.fixed_mode import pendulum_mode_loop, pendulum_parameters
 from sdn_drake.diagrams.pendulum import PendulumClosedLoop, set_pendulum_parameters
+from sdn_drake.drake_log import drake_info_held_back
 from sdn_drake.laws import wrap_angle
 from sdn_drake.pendulum import GYM_PENDULUM, PendulumSpec, state_grid
 from sdn_drake.policy import Policy
@@ -144,7 +144,7 @@ def analyse_pendulum_checkpoint(checkpoint, teacher_gains: tuple[float, float] |
     ``teacher_gains``: (kp, kd) of the teacher's balance law, compared with the learned one and
     Drake's LQR; ``config``: how much runs (default ``PendulumAnalysisConfig()``)."""
     config = PendulumAnalysisConfig() if config is None else config
-    with quiet_solver_logs():
+    with drake_info_held_back():
         return _analyse(as_policy(checkpoint), teacher_gains, config, spec, progress)
 
 

@@ -22,9 +22,9 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.primitives import Linearize
 from scipy.linalg import solve_continuous_lyapunov
 
-from sdn_drake.analysis.stability import (classify, find_equilibrium, linearize_closed_loop,
-                                          quiet_solver_logs)
+from sdn_drake.analysis.stability import classify, find_equilibrium, linearize_closed_loop
 from sdn_drake.diagrams.fixed_mode import mode_closed_loop
+from sdn_drake.drake_log import drake_info_held_back
 from sdn_drake.linear_laws import LinearLawFamily
 from sdn_drake.policy import Policy
 
@@ -188,7 +188,7 @@ def region_of_attraction(model, policy: Policy, mode: int, equilibrium, seed: in
     if np.any(np.linalg.eigvalsh(0.5 * (p + p.T)) <= 0):
         result["reason"] = "the linearisation has no positive definite Lyapunov matrix"
         return result
-    with quiet_solver_logs():
+    with drake_info_held_back():
         certified = certified_level(a, coefficients, monomials, p)
     if certified <= 0:
         result["reason"] = "no level of V could be certified for the cubic model"

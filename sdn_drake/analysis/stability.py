@@ -5,8 +5,6 @@ support AutoDiff scalar conversion (Drake's primitives and plants do; Python Lea
 which is why the analysis builds its loops from primitives).
 """
 
-import contextlib
-import logging
 from typing import Callable
 
 import numpy as np
@@ -26,19 +24,6 @@ def rk4_step(derivative: Callable, x, v, dt: float):
     k4 = derivative(x + dt * k3[0], v + dt * k3[1])
     return (x + dt / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0]),
             v + dt / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1]))
-
-
-@contextlib.contextmanager
-def quiet_solver_logs():
-    """Holds back Drake's INFO messages (e.g. "Clarabel returns InsufficientProgress", which
-    the certificate searches expect and handle) for the duration; warnings still show."""
-    logger = logging.getLogger("drake")
-    level = logger.level
-    logger.setLevel(max(level, logging.WARNING))
-    try:
-        yield
-    finally:
-        logger.setLevel(level)
 
 
 def find_equilibrium(diagram, configure_context: Callable, guess, lower, upper):

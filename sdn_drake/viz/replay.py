@@ -21,7 +21,6 @@ from __future__ import annotations
 import gc
 import html
 import json
-import logging
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -37,6 +36,7 @@ from pydrake.systems.framework import DiagramBuilder
 from sdn_drake.diagrams.inspection import (DEFAULT_INSPECTION, JOINT_NAMES, InspectionSpec,
                                            ToolKinematics, add_arm_and_table, camera_pose)
 from sdn_drake.diagrams.pendulum import Rollout
+from sdn_drake.drake_log import drake_info_held_back
 from sdn_drake.pendulum import GYM_PENDULUM
 from sdn_drake.viz._checks import check_mode_legend, check_modes, check_path, check_times
 from sdn_drake.viz.figures import option_names
@@ -59,15 +59,8 @@ def record_static_html(draw, *args) -> str:
     params.host = "localhost"
     params.port = 0               # ephemeral: never collides with a user's Meshcat on 7000
     params.show_stats_plot = False
-    # Meshcat logs "listening for connections at http://localhost:PORT" (INFO): misleading
-    # for a server that is gone when this returns, so that one message is held back.
-    drake_log = logging.getLogger("drake")
-    level = drake_log.level
-    drake_log.setLevel(max(level, logging.WARNING))
-    try:
+    with drake_info_held_back():      # "listening for connections": gone when this returns
         meshcat = Meshcat(params)
-    finally:
-        drake_log.setLevel(level)
     try:
         draw(meshcat, *args)
         return meshcat.StaticHtml()
