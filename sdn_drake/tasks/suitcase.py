@@ -110,17 +110,13 @@ class CorrectionConfig(Checked):
     """Kinesthetic corrections of the learned controller, DAgger-style (Ross et al., 2011):
     ``rounds`` at most (0: none), each from ``postures`` new start postures.
 
-    A round drives the arm with the chosen SDN restart from the round's postures. Where the lid
-    does not open past the spec's ``opened_angle`` (the person watching sees it fail), the guiding
-    hand takes over from where the arm came to rest and demonstrates the opening from there:
-    the pipeline's own demonstrator, its plan drawn afresh. The corrections that open the lid
-    join the demonstrations, as a person discards the ones that failed; the SDN restarts are
-    retrained on them and the restart chosen again. The rounds stop early when the SDN opens
-    the lid from every posture of a round. The images of a stalled arm at rest under the lip
-    are what the demonstrations lack: the hand never rests there, so the switch has never
-    seen that view and reads the closed lid as "move under the lip". Each round retrains and
-    rescores every restart on the grown demonstrations: minutes per round (the README gives
-    what it measured)."""
+    A round drives the arm with the chosen SDN restart from the round's postures; where the lid
+    does not open past the spec's ``opened_angle``, the guiding hand (the pipeline's own
+    demonstrator, its plan drawn afresh) demonstrates the opening from where the arm came to
+    rest. The corrections that open the lid join the demonstrations, every SDN restart is
+    retrained and rescored on them and the restart chosen again; the rounds stop early when
+    the SDN opens the lid from every posture of a round. What they fix and what they cost:
+    ``docs/suitcase.md``."""
 
     rounds: int = 0
     postures: int = 15
@@ -133,55 +129,40 @@ class CorrectionConfig(Checked):
 @dataclass
 class SuitcasePipelineConfig(Checked):
     """Everything the suitcase pipeline does; the same config and seed give the same numbers.
+    What each setting changes, measured: ``docs/suitcase.md``.
 
-    ``demonstrations``: kinesthetic openings recorded from start postures in front of the case;
+    ``demonstrations``: kinesthetic openings from start postures in front of the case;
     ``under_lip_demonstrations``: further openings that start at rest with the tool under the
-    lip (:func:`~sdn_drake.diagrams.suitcase.sample_under_lip_postures`), as a person places the
-    tool there and lifts: the view of an arm at rest under the shut lid, where a controller
-    that keeps the via point's mode comes to rest, is then one of the opening (default 0);
-    ``keep_demonstrations``: which of them
-    every later stage learns from and imitates, ``"all"`` (default) or ``"opened"``: only those
-    whose lid ended above the spec's ``opened_angle`` (as a person discards the openings that
-    failed; :func:`kept_demonstrations`); ``action_source``: what a
-    demonstration's action is (see :func:`~sdn_drake.diagrams.suitcase.record_demonstrations`):
-    ``"command"`` (default) the guiding hand's applied acceleration, ``"motion"`` the arm's
-    measured one, which holds the lid's weight on the tool, so that goals fitted to it are
-    several degrees off and, driven through the inverse dynamics, meet that weight again;
-    ``switch_distance``: (low, high) rad, the range of the guiding hand's random switch
-    distance (:class:`~sdn_drake.systems.kinesthetic.DemonstrationNoise`): it starts
-    lifting once every arm joint is within that distance of the via point; a larger range
-    starts the opening earlier in the approach, where the head camera sees more of the arm
-    (default [0.08, 0.14]);
-    ``training_frames``: ``"all"`` (default) trains on every frame; ``"holding"`` only on the
-    frames where the arm holds still after it has moved (:func:`holding_frames`, from the states
-    alone: every joint slower than ``holding_speed`` rad/s, and some joint more than
-    ``moved_distance`` rad from the episode's start), where u = -kp (q - goal) - kd v holds
-    whatever the motion before (the guiding hand never rests under the lip, so these frames
-    show only the goal above the case).
+    lip (:func:`~sdn_drake.diagrams.suitcase.sample_under_lip_postures`; default 0);
+    ``keep_demonstrations``: which of them every later stage learns from, ``"all"`` (default)
+    or ``"opened"`` (those whose lid ended above the spec's ``opened_angle``,
+    :func:`kept_demonstrations`); ``action_source``: a demonstration's action
+    (:func:`~sdn_drake.diagrams.suitcase.record_demonstrations`), ``"command"`` (default) the
+    guiding hand's applied acceleration or ``"motion"`` the arm's measured one;
+    ``switch_distance``: (low, high) rad, the range of the guiding hand's random distance from
+    the via point at which it starts lifting
+    (:class:`~sdn_drake.systems.kinesthetic.DemonstrationNoise`);
+    ``training_frames``: ``"all"`` (default) or ``"holding"``: only the frames where every
+    joint is slower than ``holding_speed`` rad/s and some joint more than ``moved_distance``
+    rad from the episode's start (:func:`holding_frames`);
     ``modes``: ``"auto"`` (default: K chosen on the training frames by ``selection``, in
     closed loop on held-out episodes, :func:`~sdn_drake.models.selection.select_num_modes`)
-    or a whole number of modes (its text is read as the int); the pipeline trains the SDN
-    restarts with that K
-    (``sdn.num_modes`` is replaced by it) and the MDN with K components
-    (``baseline.num_components``); the CNN regresses one goal per frame, whatever K.
-    ``restart_choice``: how the SDN restart is chosen, without labels: ``"closed_loop"`` the
-    restart that imitates the demonstrations best in closed loop (:func:`tracking_error`, from
-    every demonstration's own first posture), ``"likelihood"`` the lowest training NLL. The
-    restarts' likelihoods tie (within about 0.01 nats per frame) while some of them
-    drive the arm to rest under the lip, so the default scores what the controller is for.
-    ``switch``: how the SDN's switch picks the mode in closed loop, wherever an SDN drives the
-    arm (choosing K, choosing the restart, the corrections and the trials): ``"sample"``
-    (default) a mode drawn from the switch's probabilities every control period, the SDN's
-    own density over modes (:class:`~sdn_drake.systems.learned.LawPolicyController`; the
-    draws are seeded by the stage's seed: ``seed`` for choosing K and the restart, the trial
-    postures' and the correction rounds' seeds there, and each episode draws on its own
-    stream); ``"argmax"`` the most probable mode. An argmax switch that gives the via mode
-    0.8-0.9 at rest under the shut lid keeps the arm there; a drawn one applies the opening
-    law in the other 10-20 % of the periods, the lid lifts, and the lifted lid tips the
-    switch. The MDN baseline applies its most probable component either way.
+    or a whole number; the SDN restarts are trained with that K (replacing ``sdn.num_modes``)
+    and the MDN with K components (``baseline.num_components``); the CNN regresses one goal
+    per frame, whatever K;
+    ``restart_choice``: how the SDN restart is chosen without labels, ``"closed_loop"``
+    (default: the restart that imitates the demonstrations best in closed loop,
+    :func:`tracking_error`, from every demonstration's own first posture) or
+    ``"likelihood"`` (the lowest training NLL);
+    ``switch``: how the SDN's switch picks the mode wherever an SDN drives the arm (choosing K
+    and the restart, the corrections, the trials): ``"sample"`` (default) a mode drawn from the
+    switch's probabilities every control period
+    (:class:`~sdn_drake.systems.learned.LawPolicyController`, seeded by the stage's seed, each
+    episode on its own stream) or ``"argmax"`` the most probable mode; the MDN baseline applies
+    its most probable component either way;
     ``corrections``: rounds of kinesthetic corrections after the first training
     (:class:`CorrectionConfig`; the CNN and MDN are trained once, on the demonstrations with
-    every kept correction). ``trials``: closed-loop runs per model from new start postures,
+    every kept correction); ``trials``: closed-loop runs per model from new start postures,
     ``duration`` s each.
     """
 
