@@ -116,7 +116,9 @@ def check_report(driver, report_html, out_dir) -> ReportCheck:
     shot = out_dir / "report.png"
     shot.write_bytes(driver.get_screenshot_as_png())
     driver.set_window_size(*WINDOW)
-    return ReportCheck(images, console_errors(driver), shot)
+    errors = console_errors(driver)
+    leave_page(driver)
+    return ReportCheck(images, errors, shot)
 
 
 def check_replay(driver, replay_html, out_dir, fractions=(0.15, 0.6)) -> ReplayCheck:
@@ -152,8 +154,17 @@ def check_replay(driver, replay_html, out_dir, fractions=(0.15, 0.6)) -> ReplayC
             ".map(e => e.innerText).join('\\n')")
     changed = float(np.mean(np.any(np.abs(pixels[0].astype(int) - pixels[1].astype(int)) > 8,
                                    axis=2)))
-    return ReplayCheck(duration, tuple(times), tuple(stds), changed, console_errors(driver),
-                       tuple(shots), readout)
+    errors = console_errors(driver)
+    leave_page(driver)
+    return ReplayCheck(duration, tuple(times), tuple(stds), changed, errors, tuple(shots),
+                       readout)
+
+
+def leave_page(driver):
+    """Opens a blank page: a Meshcat viewer left open keeps rendering in software (about half
+    a core while it is shown), and a browser kept between checks then slows the tests beside
+    it."""
+    driver.get("about:blank")
 
 
 def check_in_browser(report_html, replay_html, out_dir) -> tuple[ReportCheck, ReplayCheck]:
