@@ -19,7 +19,7 @@ from sdn_drake.features import StateEncoderSpec
 from sdn_drake.models.training import SdnConfig, train_sdn
 from sdn_drake.pendulum import GYM_PENDULUM
 from sdn_drake.systems import PendulumEnergyTeacher
-from sdn_drake.tasks.execution import ExecutionConfig, run_jobs
+from sdn_drake.tasks.execution import ExecutionConfig, run_in_process, run_jobs
 from sdn_drake.tasks.pendulum import PendulumPipelineConfig
 from test_signals import _alive, _children, _previous_output, _wait_for
 
@@ -40,6 +40,21 @@ def test_bad_execution_settings_name_the_field(capsys):
         ExecutionConfig(ray_address="h:1")
     assert main(["pendulum", "--print-config", "--ray-address", "h:1"]) == 2
     assert "execution: ray_address 'h:1' is only used" in capsys.readouterr().err
+
+
+def test_jobs_in_this_process_train_with_one_torch_thread_as_a_worker_does():
+    """identify's one-worker path: a torch thread per job (a worker's count, its bits), and
+    the caller's thread count back afterwards, even after a failing job."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        assert list(run_in_process(torch.get_num_threads, [(), ()])) == [1, 1]
+        assert torch.get_num_threads() == 2
+        with pytest.raises(ZeroDivisionError):
+            list(run_in_process(lambda: 1 / 0, [()]))
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
 
 
 def test_without_ray_the_ray_executor_names_the_extra(monkeypatch, capsys):

@@ -91,6 +91,23 @@ def run_jobs(function: Callable, jobs: Iterable[tuple], execution: ExecutionConf
     return backend(function, list(jobs), execution, progress, unit)
 
 
+def run_in_process(function: Callable, jobs: Iterable[tuple], progress: str | None = None,
+                   unit: str = "job"):
+    """Yields ``function(*job)`` for every job, in order, computed in this process with one
+    torch thread per job as a worker has (no worker's start-up cost: small problems). Torch's
+    default of a thread per core made each small fit's steps several times slower on a busy
+    machine; this process's thread count is restored after each job."""
+    import torch
+    for job in tqdm(list(jobs), desc=progress, disable=progress is None, unit=unit):
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            result = function(*job)
+        finally:
+            torch.set_num_threads(threads)
+        yield result
+
+
 # ----------------------------------------------------------------------- local processes
 def _exit_with_parent(parent: int):
     while True:

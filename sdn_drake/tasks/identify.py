@@ -17,7 +17,6 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from sdn_drake.checks import Checked, at_least, check_seed
 from sdn_drake.analysis.plant_modes import analyse_plant_modes
@@ -39,7 +38,7 @@ from sdn_drake.policy import Policy
 from sdn_drake.tasks import reports
 from sdn_drake.viz import figures
 from sdn_drake.tasks.common import provenance
-from sdn_drake.tasks.execution import ExecutionConfig, run_jobs
+from sdn_drake.tasks.execution import ExecutionConfig, run_in_process, run_jobs
 from sdn_drake.tasks.run import Run
 
 
@@ -172,8 +171,7 @@ def _jobs_mapper(execution: ExecutionConfig, label: str | None):
     worker (no start-up cost: small problems and tests)."""
     def map_jobs(function, jobs):
         if execution.executor == "local" and execution.workers == 1:
-            return (function(*job) for job in tqdm(list(jobs), desc=label,
-                                                   disable=label is None, unit="fit"))
+            return run_in_process(function, jobs, label, unit="fit")
         return run_jobs(function, jobs, execution, label, unit="fit")
     return map_jobs
 
