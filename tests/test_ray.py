@@ -2,6 +2,7 @@
 separate node processes on this machine giving the local executor's numbers."""
 
 import importlib.util
+import multiprocessing.synchronize
 import os
 import secrets
 import signal
@@ -55,6 +56,22 @@ def test_jobs_in_this_process_train_with_one_torch_thread_as_a_worker_does():
         assert torch.get_num_threads() == 2
     finally:
         torch.set_num_threads(before)
+
+
+def _progress_bars_hold_a_semaphore() -> bool:
+    """In a worker: whether a (hidden) tqdm bar leaves a named semaphore behind it."""
+    from tqdm import tqdm
+    tqdm(disable=True).close()
+    lock = tqdm.get_lock()
+    return any(isinstance(held, multiprocessing.synchronize.SemLock)
+               for held in getattr(lock, "locks", [lock]))
+
+
+def test_a_workers_progress_bars_hold_no_semaphore_that_a_stop_would_leak():
+    """A worker ended by a stopped command runs no clean-up: a semaphore tqdm made there was
+    reported by the resource tracker as leaked, after the clean message."""
+    assert list(run_jobs(_progress_bars_hold_a_semaphore, [()], ExecutionConfig(workers=1))) \
+        == [False]
 
 
 def test_without_ray_the_ray_executor_names_the_extra(monkeypatch, capsys):

@@ -72,6 +72,7 @@ def _stopped_cleanly(process, out: Path, signals, expected_code: int, workers=()
     assert took < 5.0, f"took {took:.1f} s to stop"
     assert process.returncode == expected_code, stderr
     assert "previous output is unchanged" in stderr and "Traceback" not in stderr, stderr
+    assert "leaked semaphore" not in stderr, stderr          # (the resource tracker's warning)
     assert (out / "report.md").read_text() == "the previous good run"
     assert not [p for p in out.parent.iterdir() if ".partial-" in p.name or ".old-" in p.name]
     time.sleep(1.0)

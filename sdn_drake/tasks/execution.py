@@ -119,9 +119,14 @@ def _exit_with_parent(parent: int):
 def _init_worker(parent: int):
     """One torch thread per worker, and an exit as soon as the parent process ``parent`` is
     gone (after a SIGKILL, say, even one before this worker finished starting), so that no
-    worker outlives the command."""
+    worker outlives the command.
+
+    A worker's progress bars (tqdm's, hidden or not) share a thread lock: tqdm's default also
+    makes a multiprocessing lock, a named semaphore that a worker ended by a stopped command
+    never releases, so that Python's resource tracker warned of it after the clean message."""
     import torch  # workers train with one thread each; the parent may never need torch
     torch.set_num_threads(1)
+    tqdm.set_lock(threading.RLock())
     threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True).start()
 
 
