@@ -1,5 +1,6 @@
-"""The executor setting: validated with errors that name it, Ray optional, and a Ray cluster of
-separate node processes on this machine giving the local executor's numbers."""
+"""The executor setting: validated with errors that name it, Ray optional, a Ray cluster of
+separate node processes on this machine giving the local executor's numbers, and what a job
+sees where it runs (one torch thread, no semaphore a stop would leak)."""
 
 import importlib.util
 import multiprocessing.synchronize

@@ -11,8 +11,10 @@ from pydrake.systems.primitives import LogVectorOutput
 from sdn_drake.testing import systems as testing_systems
 from sdn_drake.demonstrations import (DemonstrationError, Demonstrations, from_drake_logs,
                                       read_csv, read_demonstrations)
-from sdn_drake.diagrams.plant import (PlantModelError, add_model, build_plant_loop,
-                                     connect_actuation, load_plant)
+from sdn_drake.diagrams.episodes import EpisodeProbes, output, run_episode
+from sdn_drake.diagrams.plant import (PLANT_ACCURACY, PlantModelError, add_model,
+                                     build_plant_loop, connect_actuation, load_plant,
+                                     simulate_episode)
 
 HEADER = "q0,q1,v0,v1,u0,u1,episode,time,mode"
 
@@ -157,6 +159,7 @@ def test_drake_logs_taken_every_period_pair_the_same_way():
     state_log = LogVectorOutput(plant.get_state_output_port(), builder, publish_period=0.05)
     action_log = LogVectorOutput(teacher.action_output_port, builder, publish_period=0.05)
     simulator = Simulator(builder.Build())
+    simulator.get_mutable_integrator().set_target_accuracy(PLANT_ACCURACY)
     context = simulator.get_mutable_context()
     plant.SetPositionsAndVelocities(plant.GetMyMutableContextFromRoot(context),
                                     [0.9, -0.4, 1.0, 0.0])
@@ -167,3 +170,35 @@ def test_drake_logs_taken_every_period_pair_the_same_way():
                          for m, x in zip(system.switch(demos.states), demos.states)])
     assert len(demos) == 40
     np.testing.assert_allclose(demos.actions, expected, atol=1e-12)
+    # The package's own recorder (diagrams.episodes.run_episode) pairs them as the logs do.
+    loop = build_plant_loop(system.model, system.teacher(noise=False), system.family)
+    recorded, _ = simulate_episode(loop, [0.9, -0.4, 1.0, 0.0], 40)
+    np.testing.assert_array_equal(recorded.states, demos.states)
+    np.testing.assert_array_equal(recorded.actions, demos.actions)
+
+
+def test_the_episode_runner_stops_after_a_switch_with_its_rows_paired():
+    """run_episode's early stop: the rows up to the first switch, each state with the action
+    and mode applied after it, as in the whole episode; fewer than one period is refused."""
+    system = testing_systems.arm_gains()          # "far" from hanging, then "near"
+    loop = build_plant_loop(system.model, system.teacher(noise=False), system.family)
+
+    def episode(**stop):
+        simulator = Simulator(loop.diagram)
+        context = simulator.get_mutable_context()
+        loop.plant.SetPositionsAndVelocities(loop.plant.GetMyMutableContextFromRoot(context),
+                                             [0.9, -0.4, 1.0, 0.0])
+        probes = EpisodeProbes(state=output(loop.plant, "state", context),
+                               action=output(loop.controller, "action", context),
+                               mode=output(loop.controller, "mode", context))
+        return run_episode(simulator, probes, loop.period, 40, **stop)
+
+    whole, first = episode(), episode(stop_after_switches=1)
+    switch = int(np.argmax(whole.modes != whole.modes[0]))
+    assert 0 < switch < 39 and len(first) == switch + 1
+    assert len(first.states) == len(first.actions) == len(first.modes) == switch + 1
+    np.testing.assert_array_equal(first.states, whole.states[:switch + 1])
+    np.testing.assert_array_equal(first.actions, whole.actions[:switch + 1])
+    assert list(first.modes) == list(system.switch(first.states))
+    with pytest.raises(ValueError, match="at least one control period, got 0"):
+        run_episode(Simulator(loop.diagram), EpisodeProbes(*(lambda: None,) * 3), loop.period, 0)

@@ -60,37 +60,41 @@ def run_episode(simulator, probes: EpisodeProbes, period: float, num_frames: int
                 stop_after_switches: int | None = None,
                 progress: str | None = None) -> SampledEpisode:
     """Initialises ``simulator`` from its context as the caller set it (time 0, the initial
-    state) and samples ``num_frames`` control periods of ``period`` s with ``probes``; with
-    ``stop_after_switches`` it stops once the mode has changed that many times (the episode is
-    then shorter). ``progress`` names a progress bar over the frames (None: none)."""
+    state) and samples ``num_frames`` (at least 1) control periods of ``period`` s with
+    ``probes``; with ``stop_after_switches`` it stops once the mode has changed that many times
+    (the episode is then shorter). ``progress`` names a progress bar over the frames (None:
+    none)."""
+    if int(num_frames) != num_frames or num_frames < 1:
+        raise ValueError(f"an episode needs a whole number of at least one control period, "
+                         f"got {num_frames}")
     simulator.Initialize()
     states, actions, modes, images = [], [], [], []
     extras = {name: [] for name in probes.extras}
     sim_s = render_s = 0.0
     switches = 0
     total = num_frames if stop_after_switches is None else None
-    bar = tqdm(total=total, desc=progress, disable=progress is None, leave=False, unit="frame")
-    for k in range(num_frames + 1):
-        start = time.perf_counter()
-        simulator.AdvanceTo(k * period)
-        sim_s += time.perf_counter() - start
-        if k > 0:   # the outputs now hold what was applied over [t_k-1, t_k)
-            actions.append(np.array(probes.action(), dtype=float))
-            modes.append(int(round(float(probes.mode()[0]))))
-            bar.update()
-            switches += len(modes) > 1 and modes[-1] != modes[-2]
-            if stop_after_switches is not None and switches >= stop_after_switches:
-                break
-        if k == num_frames:
-            break
-        states.append(np.array(probes.state(), dtype=float))
-        for name, read in probes.extras.items():
-            extras[name].append(float(read()))
-        if probes.image is not None:
+    with tqdm(total=total, desc=progress, disable=progress is None, leave=False,
+              unit="frame") as bar:
+        for k in range(num_frames + 1):
             start = time.perf_counter()
-            images.append(probes.image())
-            render_s += time.perf_counter() - start
-    bar.close()
+            simulator.AdvanceTo(k * period)
+            sim_s += time.perf_counter() - start
+            if k > 0:   # the outputs now hold what was applied over [t_k-1, t_k)
+                actions.append(np.array(probes.action(), dtype=float))
+                modes.append(int(round(float(probes.mode()[0]))))
+                bar.update()
+                switches += len(modes) > 1 and modes[-1] != modes[-2]
+                if stop_after_switches is not None and switches >= stop_after_switches:
+                    break
+            if k == num_frames:
+                break
+            states.append(np.array(probes.state(), dtype=float))
+            for name, read in probes.extras.items():
+                extras[name].append(float(read()))
+            if probes.image is not None:
+                start = time.perf_counter()
+                images.append(probes.image())
+                render_s += time.perf_counter() - start
     count = len(actions)
     return SampledEpisode(np.array(states[:count]), np.array(actions), np.array(modes, int),
                           np.array(images[:count]) if probes.image is not None else None,

@@ -4,7 +4,8 @@ Training restarts, closed-loop evaluations, identification fits and sweep runs a
 functions of their (seeded) arguments, so the executor decides where and how fast they run,
 never what they compute. Every pipeline config holds one :class:`ExecutionConfig`
 (``execution:`` in its YAML; ``--executor``, ``--ray-address`` and ``--workers`` on the command
-line), and every stage runs its jobs through :func:`run_jobs`.
+line), and every stage runs its jobs through :func:`run_jobs` (identify runs them with
+:func:`run_in_process` when it has one local worker: no worker's start-up for small problems).
 
 Ray is an optional extra (``pip install sdn-drake[ray]``); nothing here imports it unless a
 config asks for the Ray executor.

@@ -285,7 +285,7 @@ def run_options_pipeline(config: OptionsConfig, checkpoint, out, progress: bool 
                    "fixed": fixed, "learners": learned, "comparison": comparison,
                    "replay": {"episode": replay_episode, "return": episode["return"]},
                    "provenance": provenance()}
-        learning_curves_figure(run.work / "learning_curves.png", metrics)
+        learning_curves_figure(run.work / "learning_curves.png", metrics, TARGET_FRACTION)
         write_options_replay(run.work / "replay.html", policy, config.task, episode)
         run.finish(metrics, lambda: reports.options_report(metrics, policy), replays=REPLAYS)
     return metrics

@@ -24,11 +24,16 @@ def stage_times(timings: dict) -> str:
                      for name, seconds in timings.items())
 
 
+BLANK = type("Blank", (), {"__repr__": lambda self: "BLANK"})()
+"""A :func:`markdown_table` cell left blank (``| |``): a row that continues the one above, a
+corner header."""
+
+
 def markdown_table(header: list, rows: list[list]) -> str:
-    """A Markdown table: one header row, then ``rows`` (cells as text; ``|`` in a cell is
-    escaped; a None cell is left blank, as a row that continues the one above)."""
+    """A Markdown table: one header row, then ``rows`` (cells as text, ``str`` of any other
+    value; ``|`` in a cell is escaped; :data:`BLANK` cells are left blank)."""
     def cell(value):
-        return " " if value is None else " " + str(value).replace("|", "\\|") + " "
+        return " " if value is BLANK else " " + str(value).replace("|", "\\|") + " "
 
     def line(cells):
         return "|" + "|".join(cell(c) for c in cells) + "|"
@@ -136,7 +141,7 @@ def _mixture_of_experts_fields(m: dict, config) -> dict:
             "log-linear gate)" if moe.quadratic_gate else
             "the standardised features (a linear log-linear gate)",
             "gate_l2": f"{moe.gate_l2:g}", "moe_restarts": len(m["moe_seeds"]),
-            "versus_table": markdown_table([None, "SDN", "mixture of experts (EM)"], versus),
+            "versus_table": markdown_table([BLANK, "SDN", "mixture of experts (EM)"], versus),
             "moe_table": markdown_table(["seed", "mode agreement", "gain error", "training NLL",
                                          "EM iterations", "converged", "seconds", "chosen"],
                                         rows),
@@ -410,9 +415,9 @@ def stability_report(result: dict) -> str:
         p = m["parameters"]
         for i, eq in enumerate(m["equilibria"] or [None]):
             head = ([m["mode"], f"{p['kp']:.3f}", f"{p['kd']:.3f}", m["energy"]["effect"]]
-                    if i == 0 else [None] * 4)
+                    if i == 0 else [BLANK] * 4)
             if eq is None:
-                rows.append(head + ["none found", None, None, None])
+                rows.append(head + ["none found", BLANK, BLANK, BLANK])
                 continue
             sat = " (torque saturated there)" if eq["saturated"] else ""
             rows.append(head + [eq["name"] + sat, f"{eq['state'][0]:.4f}",
@@ -563,10 +568,11 @@ def plant_stability_table(stability: dict, num_joints: int) -> str:
 
 def plant_stability_report(stability: dict, num_joints: int) -> str:
     """``stability.md`` of ``sdn-drake analyse --plant``: every mode on the plant."""
-    return (f"# Modes of {stability.get('checkpoint', 'the SDN')} on {stability['plant']}\n\n"
-            f"{stability['joints']} joints, {stability['actuators']} actuators "
-            f"({stability['actuation']}).\n\n{plant_stability_table(stability, num_joints)}"
-            f"\n\n{stability['notes']}\n")
+    return template("plant_stability.md").substitute(
+        checkpoint=stability.get("checkpoint", "the SDN"), plant=stability["plant"],
+        joints=stability["joints"], actuators=stability["actuators"],
+        actuation=stability["actuation"], table=plant_stability_table(stability, num_joints),
+        notes=stability["notes"])
 
 
 def numbers(values, digits: int = 4) -> str:

@@ -4,9 +4,10 @@ Each :class:`HybridSystem` is a plant model file, a PID law family, the true law
 packed parameters per mode) and a state-based switch; each :class:`DrakeDemonstrator` is a
 Drake controller system on a plant (Drake's own ``AcrobotSpongController`` on ``AcrobotPlant``;
 this package's cart-pole swing-up and balance) with a linear law family that expresses it and
-its true weights. :func:`demonstrations` records a demonstrator in Drake (``LogVectorOutput``
-logs read by :func:`~sdn_drake.demonstrations.from_drake_logs`), so that the identification is
-tested end to end on the same path a user's log takes.
+its true weights. :func:`demonstrations` records a demonstrator in Drake
+(:func:`~sdn_drake.diagrams.plant.record_episodes`, which pairs each state with the action
+applied after it exactly as :func:`~sdn_drake.demonstrations.from_drake_logs` pairs a user's
+``LogVectorOutput`` logs: ``tests/test_readers.py`` checks the two agree bit for bit).
 
 ==================  ======  =============  ========================================  =====  ==========
 system              joints  actuation      learned                                   modes  saturation

@@ -490,11 +490,11 @@ def option_names(policy) -> list[str]:
     return names
 
 
-def learning_curves_figure(path: Path, metrics: dict):
-    """``path`` (learning_curves.png of ``sdn-drake options``, from its metrics.json): mean evaluation return against environment steps and against
-    control periods, every seed thin, the seeds' mean thick; the fixed methods and the target
-    level as horizontal lines."""
-    from sdn_drake.gym.learners import TARGET_FRACTION   # the rl extra's
+def learning_curves_figure(path: Path, metrics: dict, target_fraction: float):
+    """``path`` (learning_curves.png of ``sdn-drake options``, from its metrics.json): mean
+    evaluation return against environment steps and against control periods, every seed
+    thin, the seeds' mean thick; the fixed methods and the target level (``target_fraction``
+    of the best return) as horizontal lines."""
     fig = Figure(figsize=(11, 4.2), layout="constrained")
     comparison = metrics["comparison"]
     for ax, unit, label in zip(fig.subplots(1, 2), ("steps", "periods"),
@@ -513,7 +513,7 @@ def learning_curves_figure(path: Path, metrics: dict):
             ax.axhline(scores["mean"], color=FIXED_COLOURS[name], ls="--", lw=1.2,
                        label=FIXED_NAMES[name])
         ax.axhline(comparison["level"], color="black", ls=":", lw=1,
-                   label=f"target: {TARGET_FRACTION:.0%} of the best "
+                   label=f"target: {target_fraction:.0%} of the best "
                    f"({comparison['level']:.1f})")
         ax.set_xscale("log")
         ax.set_xlabel(label + " (log)")
