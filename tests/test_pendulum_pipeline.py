@@ -1,6 +1,7 @@
 import json
 import os
 import shutil
+from dataclasses import asdict
 from importlib.metadata import version
 from pathlib import Path
 
@@ -64,7 +65,7 @@ def test_same_seed_gives_identical_metrics(quick_pendulum_run, tmp_path, monkeyp
     # Equal to 1e-9 relative. Two processes training the same restart were measured to differ
     # by up to ~1e-12 in the weights (torch CPU kernels; not MKL's reproducibility mode, not
     # Python's hash seed), and short closed loops carry that through; no reported digit shows it.
-    first, second = first.to_dict(), second.to_dict()
+    first, second = asdict(first), asdict(second)
     for key in ("controllers", "learned_modes", "demonstrations", "sdn_seeds", "moe_seeds",
                 "chosen_seed"):
         _assert_same(first[key], second[key], key)

@@ -119,9 +119,6 @@ class InspectionResult:
     timings: dict
     provenance: dict
 
-    def to_dict(self) -> dict:
-        return asdict(self)
-
 
 # ----------------------------------------------------------------------------- metrics
 def per_frame_rmse_deg(predicted, true) -> np.ndarray:

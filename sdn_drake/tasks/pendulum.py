@@ -168,9 +168,6 @@ class PendulumResult:
     timings: dict
     provenance: dict
 
-    def to_dict(self) -> dict:
-        return asdict(self)
-
 
 # --------------------------------------------------------------------------- worker jobs
 TRAINING_JOB = TrainingJob(family=GYM_PENDULUM.law_family(), models=tuple(BASELINES.items()))

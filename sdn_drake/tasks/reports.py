@@ -3,6 +3,7 @@
 Physical numbers come from the specs (``GYM_PENDULUM``), never retyped here.
 """
 
+from dataclasses import asdict
 from importlib import resources
 from string import Template
 
@@ -68,7 +69,7 @@ PENDULUM_NAMES = {"teacher": "hybrid controller (teacher)",
 
 def pendulum_report(result, config) -> str:
     """report.md of the pendulum pipeline, from its PendulumResult and config."""
-    m = result.to_dict()
+    m = asdict(result)
     c, t, v, teacher = m["controllers"], m["targets"], m["sdn_vs_moe"], config.teacher
     table_1 = [[label, f"{c[key]['mean_reward']:.3f} ± {c[key]['std_reward']:.3f}",
                 "–" if key not in PAPER_TABLE_1 else
@@ -182,7 +183,7 @@ def _pendulum_stability_fields(m: dict) -> dict:
 
 def inspection_report(result, config) -> str:
     """report.md of the inspection pipeline, from its InspectionResult and config."""
-    m = result.to_dict()
+    m = asdict(result)
     r, d, cl = m["rmse_deg"], m["data"], m["closed_loop"]
     restarts = [[s["seed"], f"{s['rmse_deg']:.3f}", s["goals_recovered"],
                  f"{s['training_nll']:.4f}", f"{s['training_seconds']:.0f}", _yes(s["chosen"])]
@@ -349,7 +350,7 @@ def _section(lines: list[str]) -> str:
 
 def suitcase_report(result, config) -> str:
     """report.md of the suitcase pipeline, from its SuitcaseResult and config."""
-    m = result.to_dict()
+    m = asdict(result)
     k, d, cl, opened = m["num_modes"], m["data"], m["closed_loop"], m["opened_angle_deg"]
     trials = cl["sdn"]["trials"]
     goals = [[r["seed"], f"{r['goal_error_deg'][0]:.2f}", f"{r['goal_error_deg'][1]:.2f}",

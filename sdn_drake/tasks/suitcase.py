@@ -291,9 +291,6 @@ class SuitcaseResult:
     timings: dict
     provenance: dict
 
-    def to_dict(self) -> dict:
-        return asdict(self)
-
 
 # ----------------------------------------------------------------------------- metrics
 def match_modes(learned, reference) -> np.ndarray:
