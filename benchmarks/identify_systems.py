@@ -21,9 +21,10 @@ the accuracy the table states, and in closed loop:
   eigenvalues.
 
     .venv/bin/python benchmarks/identify_systems.py --out out/identify_bench [--systems ...]
-    [--pendulum] [--inspection] [--samples N]
+    [--pendulum] [--inspection] [--samples N] [--epochs N]
 
-``--pendulum`` adds the shipped pendulum teacher (K = 3, its 10,000 pairs); ``--inspection``
+``--epochs`` changes every fit's epochs from identify's default (how much a longer fit
+changes the laws and the switch). ``--pendulum`` adds the shipped pendulum teacher (K = 3, its 10,000 pairs); ``--inspection``
 the inspection tour (K = 5) from camera images with the image encoder, with reduced settings.
 Writes ``results.json`` (the rows, with the command, the machine and the versions that made
 them) and ``results.md`` (:func:`table`) into ``--out`` after every system, and prints the
@@ -71,7 +72,12 @@ DEFAULT_RESTARTS = IdentifyConfig().restarts
 
 
 def config(args) -> IdentifyConfig:
-    return IdentifyConfig(seed=0, execution=ExecutionConfig(workers=args.workers))
+    """identify's defaults, with ``--epochs`` (the fits' epochs; default identify's) and
+    ``--workers``."""
+    defaults = IdentifyConfig()
+    sdn = defaults.sdn if args.epochs is None else dataclasses.replace(defaults.sdn,
+                                                                       epochs=args.epochs)
+    return IdentifyConfig(seed=0, sdn=sdn, execution=ExecutionConfig(workers=args.workers))
 
 
 def extra_restarts(system, demos, result, args, out: Path) -> list:
@@ -295,6 +301,9 @@ def main():
     parser.add_argument("--samples", type=int, default=10_000)
     parser.add_argument("--restarts", type=int, default=10)
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--epochs", type=int, default=None,
+                        help="epochs of every fit (default: identify's, "
+                        f"{IdentifyConfig().sdn.epochs})")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []

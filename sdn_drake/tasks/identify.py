@@ -384,16 +384,12 @@ def _undetermined(policy: Policy, demos: Demonstrations, modes: np.ndarray) -> l
     return found
 
 
-def doubts_stage(policy: Policy, demos: Demonstrations, restarts: list[Restart],
-                 selection: ModeSelection | None, checkpoints: Path,
-                 max_modes: int | None) -> list[Doubt]:
-    """What makes this identification doubtful (see :class:`Doubt`); empty when nothing
-    does."""
-    doubts = []
+def _mode_doubts(policy: Policy, modes: np.ndarray) -> list[Doubt]:
+    """Per mode: noise far above the other modes', or too few samples for its parameters."""
     family = policy.family
-    modes = np.asarray(policy.mode(_observations(policy, demos)))
     noise = np.array([family.noise(policy.parameters(k)["log_noise"])
                       for k in range(policy.num_modes)])          # (K, m)
+    doubts = []
     for k in range(policy.num_modes):
         others = np.delete(noise, k, axis=0)
         if len(others) and np.any(noise[k] > NOISE_RATIO * np.median(others, axis=0)):
@@ -407,31 +403,48 @@ def doubts_stage(policy: Policy, demos: Demonstrations, restarts: list[Restart],
                                 f"than {SAMPLES_PER_PARAMETER} per learned parameter "
                                 f"({family.num_learned}): its law rests on few "
                                 f"demonstrations"))
-    for item in _undetermined(policy, demos, modes):
-        doubts.append(Doubt("undetermined", f"{item}: the data cannot determine it"))
+    return doubts
+
+
+def _restart_doubts(policy: Policy, demos: Demonstrations, modes: np.ndarray,
+                    restarts: list[Restart], checkpoints: Path) -> list[Doubt]:
+    """The restarts disagree: their NLL spreads, or the two best differ in a law or in the
+    modes they keep."""
+    doubts = []
+    nll = np.array([r.nll for r in restarts])
+    if np.ptp(nll) > RESTART_NLL_SPREAD:
+        doubts.append(Doubt("restarts", f"the restarts' NLL spans {nll.min():.4f} to "
+                            f"{nll.max():.4f} nats/sample: the fit depends on its start "
+                            f"(more restarts, or longer fits, may find better)"))
+    order = sorted(restarts, key=lambda r: r.nll)
+    other = Policy(checkpoints / f"sdn_seed{order[1].seed}.npz")
+    if other.num_modes != policy.num_modes:
+        return doubts + [Doubt("restarts", f"the two best restarts keep {policy.num_modes} "
+                               f"and {other.num_modes} modes")]
+    matching = best_mode_matching(modes, np.asarray(other.mode(_observations(other, demos))),
+                                  policy.num_modes, other.num_modes)
+    worst = max(np.linalg.norm(_mode_parameters(policy, a) - _mode_parameters(other, b))
+                / max(np.linalg.norm(_mode_parameters(other, b)), 1e-12)
+                for a, b in matching.items())
+    if worst > RESTART_LAW_DIFFERENCE:
+        doubts.append(Doubt("restarts", f"the two best restarts (seeds {order[0].seed}, "
+                            f"{order[1].seed}) differ in a law by {100 * worst:.1f} % "
+                            f"(relative norm of its parameters)"))
+    return doubts
+
+
+def doubts_stage(policy: Policy, demos: Demonstrations, restarts: list[Restart],
+                 checkpoints: Path, capped_at: int | None = None) -> list[Doubt]:
+    """What makes this identification doubtful (see :class:`Doubt`); empty when nothing
+    does. ``capped_at``: the K chosen where it is the largest the search tried."""
+    modes = np.asarray(policy.mode(_observations(policy, demos)))
+    doubts = _mode_doubts(policy, modes)
+    doubts += [Doubt("undetermined", f"{item}: the data cannot determine it")
+               for item in _undetermined(policy, demos, modes)]
     if len(restarts) > 1:
-        nll = np.array([r.nll for r in restarts])
-        if np.ptp(nll) > RESTART_NLL_SPREAD:
-            doubts.append(Doubt("restarts", f"the restarts' NLL spans {nll.min():.4f} to "
-                                f"{nll.max():.4f} nats/sample: the fit depends on its start "
-                                f"(more restarts, or longer fits, may find better)"))
-        order = sorted(restarts, key=lambda r: r.nll)
-        other = Policy(checkpoints / f"sdn_seed{order[1].seed}.npz")
-        if other.num_modes == policy.num_modes:
-            matching = best_mode_matching(modes, np.asarray(other.mode(_observations(
-                other, demos))), policy.num_modes, other.num_modes)
-            worst = max(np.linalg.norm(_mode_parameters(policy, a) - _mode_parameters(other, b))
-                        / max(np.linalg.norm(_mode_parameters(other, b)), 1e-12)
-                        for a, b in matching.items())
-            if worst > RESTART_LAW_DIFFERENCE:
-                doubts.append(Doubt("restarts", f"the two best restarts (seeds {order[0].seed}, "
-                                    f"{order[1].seed}) differ in a law by {100 * worst:.1f} % "
-                                    f"(relative norm of its parameters)"))
-        else:
-            doubts.append(Doubt("restarts", f"the two best restarts keep {policy.num_modes} "
-                                f"and {other.num_modes} modes"))
-    if selection is not None and max_modes is not None and selection.chosen >= max_modes:
-        doubts.append(Doubt("cap", f"K = {selection.chosen} is the largest the search tried "
+        doubts += _restart_doubts(policy, demos, modes, restarts, checkpoints)
+    if capped_at is not None:
+        doubts.append(Doubt("cap", f"K = {capped_at} is the largest the search tried "
                             f"(selection.max_modes): raise it to see whether more modes "
                             f"help"))
     return doubts
@@ -479,6 +492,12 @@ def demonstration_summary(demos: Demonstrations) -> dict:
 
 
 # --------------------------------------------------------------------------- pipeline
+def _tell(verbose: bool, lines: list[str]):
+    """Each line on stderr, where ``verbose``."""
+    for line in lines if verbose else ():
+        print(line, file=sys.stderr, flush=True)
+
+
 def run_identify(demos: Demonstrations, family, out, config: IdentifyConfig | None = None,
                  plant=None, encoder=None, progress: bool = True, force: bool = False,
                  inputs=(), verbose: bool = True) -> IdentifyResult:
@@ -504,8 +523,7 @@ def run_identify(demos: Demonstrations, family, out, config: IdentifyConfig | No
     encoder = config.encoder if encoder is None else encoder
     demos, family, notes = prepare_stage(demos, family, plant)
     start = applicable_strategy(family, config.sdn.init)
-    for note in notes if verbose else ():
-        print(f"note: {note}", file=sys.stderr, flush=True)
+    _tell(verbose, [f"note: {note}" for note in notes])
     with Run(out, config.execution, progress, force, inputs, pool=True) as run:
         problem = FitProblem(demos, family, encoder)
         selection = None
@@ -518,11 +536,11 @@ def run_identify(demos: Demonstrations, family, out, config: IdentifyConfig | No
                                  run.label("fits"))
         chosen = next(r for r in restarts if r.chosen)
         policy = Policy(run.keep(f"sdn_seed{chosen.seed}.npz"))
-        doubts = doubts_stage(policy, demos, restarts, selection, run.work / "checkpoints",
-                              config.selection.max_modes if selection is not None else None)
-        for doubt in doubts if verbose else ():
-            print(f"warning: doubtful identification ({doubt.kind}): {doubt.message}",
-                  file=sys.stderr, flush=True)
+        capped = selection is not None and selection.chosen >= config.selection.max_modes
+        doubts = doubts_stage(policy, demos, restarts, run.work / "checkpoints",
+                              selection.chosen if capped else None)
+        _tell(verbose, [f"warning: doubtful identification ({d.kind}): {d.message}"
+                        for d in doubts])
         stability = None
         if plant is not None:
             with run.stage("stability"):

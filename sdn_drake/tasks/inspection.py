@@ -190,6 +190,13 @@ def score_restarts(checkpoints: Path, histories: dict, test: Demonstrations,
     return rows
 
 
+def baselines_rmse(checkpoints: Path, test: Demonstrations, goals: np.ndarray) -> dict:
+    """The CNN's and the MDN's goal RMSE (deg) on the test half, by name."""
+    true_goals = goals[test.teacher_mode]
+    return {kind: float(per_frame_rmse_deg(Policy(checkpoints / f"{kind}.npz").law_parameters(
+        test.images), true_goals).mean()) for kind in ("cnn", "mdn")}
+
+
 def closed_loop_stage(checkpoint: Path, spec: InspectionSpec, frames: int,
                       goals: np.ndarray, progress: bool) -> tuple[dict, Demonstrations]:
     """The arm driven only by SdnController from the camera image, for ``frames`` periods;
@@ -267,16 +274,11 @@ def run_inspection_pipeline(out, config: InspectionPipelineConfig | None = None,
         rows = score_restarts(work / "checkpoints", histories, test, goals)
         chosen = next(r for r in rows if r.chosen)
         sdn = Policy(run.keep(f"sdn_seed{chosen.seed}.npz"))
-        true_goals = goals[test.teacher_mode]
-        rmse = {"sdn": chosen.rmse_deg}
-        for kind in ("cnn", "mdn"):
-            predicted = Policy(work / "checkpoints" / f"{kind}.npz").law_parameters(test.images)
-            rmse[kind] = float(per_frame_rmse_deg(predicted, true_goals).mean())
+        rmse = {"sdn": chosen.rmse_deg, **baselines_rmse(work / "checkpoints", test, goals)}
         with run.stage("closed_loop"):
-            frames_per_tour = len(demos) / config.tours
-            closed_loop, closed = closed_loop_stage(
-                work / "sdn.npz", spec, int(config.closed_loop_tours * frames_per_tour), goals,
-                progress)
+            frames = int(config.closed_loop_tours * (len(demos) / config.tours))
+            closed_loop, closed = closed_loop_stage(work / "sdn.npz", spec, frames, goals,
+                                                    progress)
             closed_loop["tours_simulated"] = config.closed_loop_tours
         figures_stage(work, test, goals, spec)
         with run.stage("media"):

@@ -565,6 +565,21 @@ def corrections_stage(run: Run, config: SuitcasePipelineConfig, spec: SuitcaseSp
     return demos, histories, tracking, rounds
 
 
+def training_stage(run: Run, config: SuitcasePipelineConfig, spec: SuitcaseSpec,
+                   demos: Demonstrations):
+    """The SDN restarts, the rounds of corrections where the config asks for them, and the
+    baselines (trained once, on the final demonstrations); (demonstrations, histories,
+    tracking errors, the correction rounds' records) as :func:`corrections_stage` gives
+    them."""
+    if config.corrections.rounds == 0:
+        return (demos, *restarts_stage(run, config, spec, baselines=MODELS[1:]), [])
+    demos, histories, tracking, rounds = corrections_stage(
+        run, config, spec, demos, restarts_stage(run, config, spec, baselines=()))
+    histories.update(run.train(TRAINING_JOB, config, run.work / DATA_FILE, restarts=(),
+                               baselines=MODELS[1:]))
+    return demos, histories, tracking, rounds
+
+
 def correction_round(run: Run, config: SuitcasePipelineConfig, spec: SuitcaseSpec,
                      demos: Demonstrations, number: int, chosen_seed: int):
     """Round ``number``: the chosen restart from new start postures, and the hand's
@@ -722,17 +737,8 @@ def run_suitcase_pipeline(out, config: SuitcasePipelineConfig | None = None,
                 selection = selection_stage(training_demonstrations(demos, config),
                                             spec.law_family(), config, spec, progress)
         num_modes = config.modes if selection is None else selection.chosen
-        trained = config.at_modes(num_modes)
-        # With corrections the baselines are trained once, on the final demonstrations.
-        correcting = config.corrections.rounds > 0
-        histories, tracking = restarts_stage(run, trained, spec,
-                                             baselines=() if correcting else MODELS[1:])
-        rounds = []
-        if correcting:
-            demos, histories, tracking, rounds = corrections_stage(run, trained, spec, demos,
-                                                                   (histories, tracking))
-            histories.update(run.train(TRAINING_JOB, trained, run.work / DATA_FILE,
-                                       restarts=(), baselines=MODELS[1:]))
+        demos, histories, tracking, rounds = training_stage(run, config.at_modes(num_modes),
+                                                            spec, demos)
         rows, goal_sets = score_restarts(run.work / "checkpoints", histories, demos, goals,
                                          tracking)
         chosen = next(i for i, r in enumerate(rows) if r.chosen)
