@@ -113,6 +113,27 @@ def restart_accuracy(system, out: Path, restarts, demos) -> list[bool]:
     return meets
 
 
+SWITCH_ACTION_TOLERANCE = 1.0   # N·m (or N): a switch error that changes the action more
+
+
+def switch_errors_changing_action(system, policy: Policy, demos, matching: dict) -> float:
+    """The fraction of the demonstration samples where the learned switch's mode, matched to
+    the demonstrator's (``matching``: learned -> true), is another branch than the
+    demonstrator's, and the two true laws' saturated actions there differ by more than
+    ``SWITCH_ACTION_TOLERANCE``: the switch errors that change what the controller does (a
+    wrong mode where both laws act alike changes nothing)."""
+    family, n = system.family, system.family.num_joints
+    q, v = demos.states[:, :n], demos.states[:, n:]
+    actions = np.stack([family.action(family.unpack(np.broadcast_to(law, (len(demos), len(law)))),
+                                      q, v) for law in system.laws])          # (K, N, m)
+    chosen = np.array([matching.get(int(k), -1) for k in policy.mode(demos.states)])
+    rows = np.arange(len(demos))
+    gap = np.abs(actions[np.where(chosen < 0, demos.teacher_mode, chosen), rows]
+                 - actions[demos.teacher_mode, rows]).max(-1)
+    changed = (chosen != demos.teacher_mode) & ((gap > SWITCH_ACTION_TOLERANCE) | (chosen < 0))
+    return float(changed.mean())
+
+
 def balance_check(system, policy: Policy, errors: dict) -> dict:
     """Drake's Linearize of the learned balance mode's continuous loop at upright against the
     true LQR loop (the plant system linearised there, u = -K (x - x*))."""
@@ -183,6 +204,8 @@ def bench_system(name: str, args, out: Path) -> dict:
         perturbed = testing_systems.swing_up_successes(system, system.teacher, moved)
         row["swing_up"]["demonstrator_moved_1e-9"] = perturbed
         row["balance_eigenvalues"] = balance_check(system, policy, errors)
+        row["switch_errors_changing_action"] = switch_errors_changing_action(
+            system, policy, demos, {int(k): v for k, v in errors["matching"].items()})
         row["closed_loop"] = None
     else:
         row["closed_loop"] = testing_systems.closed_loop_error(
