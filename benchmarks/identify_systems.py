@@ -285,7 +285,9 @@ def table(rows: list[dict]) -> str:
                       f"{sum(long['learned'])}/10 in 60 s ({sum(long['demonstrator'])}/10); "
                       f"from random starts {sum(w['learned'])}/10 in 20 s "
                       f"({sum(w['demonstrator'])}/10); balance eigenvalues within "
-                      f"{100 * e['max_relative_difference']:.2f} %")
+                      f"{100 * e['max_relative_difference']:.2f} %; the switch picks the "
+                      f"other branch where the laws differ by over 1 N·m (or N) on "
+                      f"{100 * r['switch_errors_changing_action']:.2f} % of the samples")
         elif r["closed_loop"]:
             c = r["closed_loop"]
             closed = f"RMS {c['rms_deg_median']:.3f}° / {c['rms_deg_max']:.3f}°"
