@@ -24,8 +24,9 @@ the accuracy the table states, and in closed loop:
     [--pendulum] [--inspection] [--samples N] [--epochs N]
 
 ``--epochs`` changes every fit's epochs from identify's default (how much a longer fit
-changes the laws and the switch). ``--pendulum`` adds the shipped pendulum teacher (K = 3, its 10,000 pairs); ``--inspection``
-the inspection tour (K = 5) from camera images with the image encoder, with reduced settings.
+changes the laws and the switch). ``--pendulum`` adds the shipped pendulum teacher (K = 3, its
+10,000 pairs); ``--inspection`` the inspection tour (K = 5) from camera images with the image
+encoder, with reduced settings.
 Writes ``results.json`` (the rows, with the command, the machine and the versions that made
 them) and ``results.md`` (:func:`table`) into ``--out`` after every system, and prints the
 table. ``docs/results/identify_systems.json`` is such a file; the README's identify table is
@@ -113,7 +114,8 @@ def restart_accuracy(system, out: Path, restarts, demos) -> list[bool]:
     return meets
 
 
-SWITCH_ACTION_TOLERANCE = 1.0   # N·m (or N): a switch error that changes the action more
+SWITCH_ACTION_TOLERANCE = 1.0
+"""N·m (N for a force): a switch error counts where the two laws' actions differ by more."""
 
 
 def switch_errors_changing_action(system, policy: Policy, demos, matching: dict) -> float:
@@ -286,7 +288,7 @@ def table(rows: list[dict]) -> str:
                       f"from random starts {sum(w['learned'])}/10 in 20 s "
                       f"({sum(w['demonstrator'])}/10); balance eigenvalues within "
                       f"{100 * e['max_relative_difference']:.2f} %; the switch picks the "
-                      f"other branch where the laws differ by over 1 N·m (or N) on "
+                      f"other branch where the laws differ by over {SWITCH_ACTION_TOLERANCE:g} N·m (or N) on "
                       f"{100 * r['switch_errors_changing_action']:.2f} % of the samples")
         elif r["closed_loop"]:
             c = r["closed_loop"]

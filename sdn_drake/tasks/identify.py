@@ -45,9 +45,8 @@ from sdn_drake.tasks.run import Run
 def identify_sdn_config(**overrides) -> SdnConfig:
     """identify's training settings: 360 epochs of at most 10 Adam steps of batch 1024 at
     learning rate 0.03 (one pass over 10,000 samples an epoch; on longer logs each epoch is a
-    random part of them), so one fit is 3,600 steps whatever the log's length. Fits of a
-    third of that left the switch wrong where the laws differ on up to 0.7 % of the samples
-    (docs/identify.md)."""
+    random part of them), so one fit is 3,600 steps whatever the log's length (what shorter
+    fits leave wrong: docs/identify.md)."""
     settings = dict(epochs=360, batch_size=1024, learning_rate=0.03, steps_per_epoch=10)
     settings.update(overrides)
     return SdnConfig(**settings)
